@@ -2,10 +2,10 @@
 # Every entry: value, unit, source. The analytical model, the URDF and the MJCF all derive from this file.
 mechanism: tripteron
 gravity: {value: 9.81, unit: m/s^2, source: "paper section 5: gravity vector -9.81 k m/s^2"}
-elbow_sin_min:
-  value: 1.0e-6
+singular_tol:
+  value: 1.0e-2
   unit: "-"
-  source: "assumption: |sin| of the elbow angle below which a pose is singular (ARCHITECTURE.md section 3)"
+  source: "measured (docs/singularity.md): a pose is refused when a limb's sigma_min/sigma_max of its passive Jacobian block, tan(phi'/2) with phi' the elbow angle from stretched or folded, is below this (about 1.15 deg); the three models then still agree to ~1e-11 relative, while they part at ~1e-9 relative near 5e-4 and by 3e2 N at 1.6e-6 (1e-12 m short of a stretched limb)"
 limbs:
   x:
     axis: {value: [1.0, 0.0, 0.0], unit: "-", source: "paper section 2: rails along i, j, k"}

@@ -100,7 +100,8 @@ class TripteronParams:
         ee_mass: [kg], CoM at r.
         ee_inertia: Diagonal inertia in world axes [kg m^2], shape (3,).
         gravity: Magnitude of the gravitational acceleration along -z [m/s^2].
-        elbow_sin_min: Singularity threshold on |sin| of the elbow angle [-].
+        singular_tol: Singularity threshold on each limb's sigma_min / sigma_max
+            (`tripteron_kinematics.singularity_measure`) [-], in (0, 1).
         source: The yaml file.
     """
 
@@ -112,7 +113,7 @@ class TripteronParams:
     ee_mass: float
     ee_inertia: np.ndarray
     gravity: float
-    elbow_sin_min: float
+    singular_tol: float
     source: str = ""
     mechanism: str = "tripteron"
 
@@ -122,8 +123,9 @@ class TripteronParams:
         axes = np.array([limb.axis for limb in self.limbs])
         if np.abs(axes @ axes.T - np.eye(3)).max() > 1e-12:
             raise ValueError("rail axes must be orthonormal")
-        for name in ("slider_mass", "ee_mass", "slider_inertia", "ee_inertia", "elbow_sin_min"):
+        for name in ("slider_mass", "ee_mass", "slider_inertia", "ee_inertia"):
             _positive(name, getattr(self, name))
+        _check_singular_tol(self.singular_tol)
         _check_gravity(self.gravity)
 
     def with_gravity(self, g):
@@ -180,7 +182,8 @@ class RpsParams:
         platform_inertia_ball1: The yaml's value about B_1 (x toward the centroid, z normal),
             shape (3,).
         gravity: Magnitude along -z [m/s^2].
-        singular_tol: Threshold on sigma_min / sigma_max of the constraint Jacobian [-].
+        singular_tol: Singularity threshold on sigma_min / sigma_max of the platform's closure
+            Jacobian (`rps_kinematics.singularity_measure`) [-], in (0, 1).
         source: The yaml file.
     """
 
@@ -200,8 +203,9 @@ class RpsParams:
 
     def __post_init__(self):
         for name in ("base_radius", "platform_radius", "home_leg_length", "platform_mass",
-                     "platform_inertia_com", "singular_tol"):
+                     "platform_inertia_com"):
             _positive(name, getattr(self, name))
+        _check_singular_tol(self.singular_tol)
         if not self.upper.length < self.home_leg_length <= self.upper.length + self.lower.length:
             raise ValueError("home leg length must lie in (L_upper, L_lower + L_upper]")
         if self.base_radius <= self.platform_radius - self.home_leg_length:
@@ -231,6 +235,12 @@ class RpsParams:
 
 def _circle(angles):
     return np.stack([np.cos(angles), np.sin(angles), np.zeros_like(angles)], axis=1)
+
+
+def _check_singular_tol(tol):
+    """A singularity threshold on a ratio of singular values lies in (0, 1)."""
+    if not 0.0 < tol < 1.0:
+        raise ValueError(f"singular_tol must lie in (0, 1), got {tol}")
 
 
 def _check_gravity(g):
@@ -302,7 +312,7 @@ def _tripteron(r):
         ee_mass=r.get("end_effector.mass", "kg"),
         ee_inertia=r.get("end_effector.inertia", "kg m^2", (3,)),
         gravity=r.get("gravity", "m/s^2"),
-        elbow_sin_min=r.get("elbow_sin_min", "-"),
+        singular_tol=r.get("singular_tol", "-"),
         source=str(r.path),
     )
 

@@ -327,17 +327,26 @@ def kinematics(params, t, d, d_dot, d_ddot):
     return kin
 
 
-def _kinematics(params, t, d, d_dot, d_ddot, lean=False):
-    """`kinematics` component-first (leg data (3, N)) and without J: the model's path.
-
-    With `lean`, only the entries the dynamics needs (`LEAN`; R from e per block).
-    """
+def _solve(params, t, d, d_dot, d_ddot, lean=False):
+    """Leg-length check and `_poses` on samples-first inputs: (t, inputs (3, N), p, rates)."""
     t = np.asarray(t, dtype=float)
     d = np.asarray(d, dtype=float)
     check_leg_lengths(params, t, d)
     cf = soa.to_components_first
-    dc, dd, ddd = cf(d), cf(np.asarray(d_dot, dtype=float)), cf(np.asarray(d_ddot, dtype=float))
-    p, e, r = _poses(params, t, dc, dd, ddd, lean)
+    dc = cf(d)
+    dd, ddd = (np.zeros_like(dc) if x is None else cf(np.asarray(x, dtype=float))
+               for x in (d_dot, d_ddot))
+    p, _, r = _poses(params, t, dc, dd, ddd, lean)
+    return t, (dc, dd, ddd), p, r
+
+
+def _kinematics(params, t, d, d_dot, d_ddot, lean=False):
+    """`kinematics` component-first (leg data (3, N)) and without J: the model's path.
+
+    With `lean`, only the entries the dynamics needs (`LEAN`; R from e per block). The
+    workspace decision (`check_workspace`) is taken here.
+    """
+    t, (dc, dd, ddd), p, r = _solve(params, t, d, d_dot, d_ddot, lean)
     ratio = r["ratio"]
     close = ratio < params.singular_tol
     if close.any():  # exact where it decides, as `singularity_ratio`
@@ -350,9 +359,52 @@ def _kinematics(params, t, d, d_dot, d_ddot, lean=False):
             raise WorkspaceError(f"platform centroid at z = {p[2, i]:.6g} m, not above the base",
                                  t=float(t[i]), limb=str(int(np.argmin(r["B"][2, :, i])) + 1))
         J = jacobian(params, r["x"][..., i:i + 1], r["B"][..., i:i + 1] - p[:, None, i:i + 1])[0]
-        raise WorkspaceError(f"singular pose: sigma_min/sigma_max = {ratio[i]:.3g} of the "
-                             "closure Jacobian", t=float(t[i]), limb=_singular_leg(params, J))
+        raise WorkspaceError(f"singular pose: sigma_min/sigma_max = {ratio[i]:.3g} < threshold "
+                             f"{params.singular_tol:.3g} (singular_tol; the platform's closure "
+                             "Jacobian)", t=float(t[i]), limb=_singular_leg(params, J))
     return {"t": t, "d": dc, "d_dot": dd, "d_ddot": ddd, **r}
 
 
-__all__ = ["constraint_jacobian", "kinematics", "pose_rates", "singularity_ratio", "solve_poses"]
+def singularity_measure(params, t, d, d_dot=None, d_ddot=None):
+    """Distance of each pose from a singularity, the one definition of every 3-RPS model.
+
+    The passive block of the 3-RPS is the closure Jacobian J of eq. (16) on the platform pose
+    (`rps_closure.jacobian`, ``d phi = J [dp; dtheta]`` at fixed leg lengths): the measure is
+    its sigma_min / sigma_max with the rotation measured as r_p dtheta (the balls'
+    displacement; `singularity_ratio`), dimensionless, 0 exactly where the platform gains a
+    motion at locked legs (and the actuator forces become unbounded), at the assembly's poses
+    (`solve_poses`, the analytical forward kinematics).
+
+    Args:
+        params: `RpsParams`.
+        t: Sample times [s], shape (N,).
+        d: Leg lengths [m], shape (N, 3); d_dot, d_ddot: their rates (None: zeros), which only
+            seed the pose prediction.
+
+    Returns:
+        Shape (N,) [-].
+
+    Raises:
+        WorkspaceError: a leg length outside the workspace, or no assembly.
+    """
+    _, _, p, r = _solve(params, t, d, d_dot, d_ddot, lean=True)
+    return singularity_ratio(params, jacobian(params, r["x"], r["B"] - p[:, None]), exact=True)
+
+
+def check_workspace(params, t, d, d_dot=None, d_ddot=None):
+    """Raise `WorkspaceError` at the first sample outside the workspace or singular.
+
+    The accept/reject decision of every 3-RPS model (analytic, Pinocchio, MuJoCo): a leg length
+    outside (L_upper, L_lower + L_upper], no assembly, the centroid not above the base, or
+    `singularity_measure` below ``params.singular_tol`` (the message gives its value).
+
+    Args:
+        params: `RpsParams`.
+        t: Sample times [s], shape (N,).
+        d, d_dot, d_ddot: Leg lengths [m] and their rates, shape (N, 3) (None: zeros).
+    """
+    _kinematics(params, t, d, d_dot, d_ddot, lean=True)
+
+
+__all__ = ["check_workspace", "constraint_jacobian", "kinematics", "pose_rates",
+           "singularity_measure", "singularity_ratio", "solve_poses"]

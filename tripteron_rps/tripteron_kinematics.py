@@ -67,6 +67,104 @@ def _raise_first(bad, t, params, message):
     raise WorkspaceError(message(k, n) + f" (sample {n})", t=t_bad, limb=params.limbs[k].name)
 
 
+def _elbow(params, lam_norm):
+    """Elbow geometry of each limb from |lambda_i| (law of cosines), shape (n_limbs, N) each.
+
+    With phi_i the angle between u_i and l_i (0: stretched, pi: folded), |lambda|^2 = u^2 + l^2
+    + 2 u l cos(phi), so ``1 - cos phi = (u + l - |lambda|)(u + l + |lambda|) / (2 u l)`` and
+    ``1 + cos phi = (|lambda| - |u - l|)(|lambda| + |u - l|) / (2 u l)``, both free of
+    cancellation near their zero.
+
+    Returns:
+        (unreachable, measure): |lambda_i| outside [|u - l|, u + l] (or 0), and the
+        singularity measure of `singularity_measure` (NaN where unreachable).
+    """
+    len_u, len_l = params.upper.length, params.lower.length
+    two_ul = 2.0 * len_u * len_l
+    one_minus = (len_u + len_l - lam_norm) * (len_u + len_l + lam_norm) / two_ul
+    one_plus = (lam_norm - abs(len_u - len_l)) * (lam_norm + abs(len_u - len_l)) / two_ul
+    unreachable = ~((one_minus >= 0.0) & (one_plus >= 0.0)) | (lam_norm == 0.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        measure = np.sqrt(np.minimum(one_minus, one_plus) / np.maximum(one_minus, one_plus))
+    return unreachable, np.where(unreachable, np.nan, measure)
+
+
+def _limb_vectors(params, r):
+    """Slider coordinate, R1, EE joint, lambda and |lambda| of each limb at EE positions r.
+
+    Args:
+        r: (3, 1, N) component-major [m].
+
+    Returns:
+        (p (n_limbs, N), r1 (3, n_limbs, N), q_ee (3, 1, N), lam (3, n_limbs, N),
+        |lam| (n_limbs, N)).
+    """
+    e, b, c, _ = limb_constants(params)
+    # eqs. (6), (12), (13): slider coordinates.
+    p = dot3(r, e) - dot3(b, e)
+    r1 = b + p * e
+    q_ee = r - c
+    lam = q_ee - r1  # eqs. (8), (18), (19), corrected (E2): lambda_i = r - c_i - R1_i
+    return p, r1, q_ee, lam, np.sqrt(dot3(lam, lam))
+
+
+def _lambda_norm(params, r):
+    """|lambda_i| of `_limb_vectors` at EE positions r (N, 3) [m], shape (n_limbs, N)."""
+    return _limb_vectors(params, np.ascontiguousarray(np.asarray(r, dtype=float).T)[:, None])[4]
+
+
+def singularity_measure(params, r):
+    """Distance of each limb from its elbow singularity, the one definition of every model.
+
+    Limb i's passive joints turn its upper and lower links about +e_i at omega_u, omega_l; the
+    EE joint then moves relative to the slider by ``omega_u e x u + omega_l e x l`` (eqs. 22-31).
+    In the links' tip speeds (|u| omega_u, |l| omega_l) this passive block is the 2 x 2 matrix
+    B_i = [e x u_hat, e x l_hat] of two unit columns in the limb's plane, with singular values
+    ``sqrt(1 +- |cos phi|)`` (phi the elbow angle between u_i and l_i), so the measure is
+
+        sigma_min / sigma_max = sqrt((1 - |cos phi|) / (1 + |cos phi|)) = tan(phi' / 2),
+
+    phi' = min(phi, pi - phi) the angle from the nearer singular configuration (stretched,
+    phi = 0, or folded, phi = pi): 1 at a right-angle elbow, 0 at a singularity, ~phi'/2 near
+    it. The actuator force that holds a load across the limb grows like 1 / sin(phi) and the
+    round-off of a computed force like eps / measure^2 (docs/singularity.md).
+
+    Args:
+        params: `TripteronParams`.
+        r: EE positions [m], shape (N, 3).
+
+    Returns:
+        Shape (N, 3): the measure of limbs x, y, z [-]; NaN where the limb cannot reach r.
+    """
+    return _elbow(params, _lambda_norm(params, r))[1].T
+
+
+def check_workspace(params, r, t=None, lam_norm=None):
+    """Raise `WorkspaceError` at the first sample that is unreachable or singular.
+
+    The accept/reject decision of every Tripteron model (analytic, Pinocchio, MuJoCo): a limb
+    cannot reach r, or its `singularity_measure` is below ``params.singular_tol``.
+
+    Args:
+        params: `TripteronParams`.
+        r: EE positions [m], shape (N, 3).
+        t: Sample times [s], shape (N,), to name the first bad sample.
+        lam_norm: |lambda_i| (n_limbs, N) if already computed (`ik_internal`).
+    """
+    lam_norm = _lambda_norm(params, r) if lam_norm is None else lam_norm
+    unreachable, measure = _elbow(params, lam_norm)
+    bad = unreachable | ~(measure >= params.singular_tol)
+    if bad.any():
+        len_u, len_l, tol = params.upper.length, params.lower.length, params.singular_tol
+        _raise_first(bad, t, params, lambda k, n: (
+            f"EE joint out of reach: |lambda| = {lam_norm[k, n]:.9g} m outside "
+            f"[|u - l|, u + l] = [{abs(len_u - len_l):.9g}, {len_u + len_l:.9g}] m"
+            if unreachable[k, n] else
+            f"singular pose: elbow sigma_min/sigma_max = {measure[k, n]:.3g} < threshold "
+            f"{tol:.3g} (singular_tol; elbow {np.degrees(2.0 * np.arctan(measure[k, n])):.3g} "
+            "deg from stretched or folded)"))
+
+
 def ik_internal(params, r, rd, rdd, t=None, full=True):
     """Inverse kinematics, component-major (the work horse of `kinematics` and the dynamics).
 
@@ -84,33 +182,21 @@ def ik_internal(params, r, rd, rdd, t=None, full=True):
 
     Raises:
         WorkspaceError: |lambda_i| > u + l or < |u - l| (unreachable), or the elbow is
-            singular (|sin(u_i, l_i)| < params.elbow_sin_min); `t` and `limb` name the first.
+            singular (`singularity_measure` < params.singular_tol, `check_workspace`); `t` and
+            `limb` name the first.
     """
-    e, b, c, s = limb_constants(params)
+    e, _, _, s = limb_constants(params)
     len_u, len_l = params.upper.length, params.lower.length
     r, rd, rdd = (np.ascontiguousarray(np.asarray(x, dtype=float).T)[:, None, :]
                   for x in (r, rd, rdd))
-    # eqs. (6), (12), (13): slider coordinates; (23), (26), (27) and (33), (38), (39) their rates.
-    p = dot3(r, e) - dot3(b, e)
+    p, r1, q_ee, lam, lam_norm = _limb_vectors(params, r)
+    # eqs. (23), (26), (27) and (33), (38), (39): the slider rates.
     pd, pdd = dot3(rd, e), dot3(rdd, e)
-    r1 = b + p * e
-    q_ee = r - c
-    lam = q_ee - r1  # eqs. (8), (18), (19), corrected (E2): lambda_i = r - c_i - R1_i
-    lam_norm = np.sqrt(dot3(lam, lam))
-    unreachable = (lam_norm > len_u + len_l) | (lam_norm < abs(len_u - len_l)) | (lam_norm == 0.0)
+    check_workspace(params, None, t, lam_norm)  # the models' one accept/reject decision
     # eqs. (2), (9), (16), (17): law of cosines, angle between lambda_i and u_i.
-    with np.errstate(divide="ignore", invalid="ignore"):
-        cos_th = (lam_norm**2 + len_u**2 - len_l**2) / (2.0 * len_u * lam_norm)
+    cos_th = (lam_norm**2 + len_u**2 - len_l**2) / (2.0 * len_u * lam_norm)
     sin_th = np.sqrt(np.maximum(1.0 - cos_th**2, 0.0))
     sin_elbow = lam_norm * sin_th / len_l  # |sin| of the angle between u_i and l_i
-    bad = unreachable | ~(sin_elbow >= params.elbow_sin_min)
-    if bad.any():
-        _raise_first(bad, t, params, lambda k, n: (
-            f"EE joint out of reach: |lambda| = {lam_norm[k, n]:.9g} m outside "
-            f"[|u - l|, u + l] = [{abs(len_u - len_l):.9g}, {len_u + len_l:.9g}] m"
-            if unreachable[k, n] else
-            f"elbow singular: |sin(u, l)| = {sin_elbow[k, n]:.3g} < elbow_sin_min "
-            f"{params.elbow_sin_min:.3g}"))
     lam_hat = lam / lam_norm
     # eqs. (10), (14), (15), corrected (E1): u_i turned from lambda_i by s_i*th about +e_i.
     u = len_u * (cos_th * lam_hat + (s * sin_th) * cross3(e, lam_hat))

@@ -31,8 +31,9 @@ from pathlib import Path
 
 import numpy as np
 
+from tripteron_rps import tripteron_kinematics
 from tripteron_rps.engines.closed_loop import Closure
-from tripteron_rps.errors import InputError, WorkspaceError
+from tripteron_rps.errors import InputError
 from tripteron_rps.params import MODELS_DIR, load_params
 
 GENERATED_DIR = MODELS_DIR / "generated"
@@ -240,9 +241,12 @@ def tripteron_assembly(params, r, variant="modified", t=None):
         dict joint name -> coordinate [m or rad] (rail_i = p_i, pu_i, ul_i, le_x[_1, _2]).
 
     Raises:
-        WorkspaceError: a limb cannot reach r, or its elbow is singular.
+        WorkspaceError: a limb cannot reach r, or its elbow is singular
+            (`tripteron_kinematics.check_workspace`).
     """
     r = np.asarray(r, dtype=float)
+    # the models' shared decision (reach, elbow measure against singular_tol)
+    tripteron_kinematics.check_workspace(params, r[None], None if t is None else [t])
     u, l = params.upper.length, params.lower.length
     q = {}
     for limb in params.limbs:
@@ -250,18 +254,12 @@ def tripteron_assembly(params, r, variant="modified", t=None):
         p = float((r - limb.b) @ e)
         lam = r - limb.c - (limb.b + p * e)
         n = float(np.linalg.norm(lam))
-        cos_b = (n**2 + u**2 - l**2) / (2 * u * n) if n > 0 else np.inf
-        if not abs(cos_b) <= 1.0:
-            raise WorkspaceError(f"end-effector out of reach (|lambda| = {n:.6g} m)", t=t,
-                                 limb=limb.name)
+        cos_b = float(np.clip((n**2 + u**2 - l**2) / (2 * u * n), -1.0, 1.0))
         beta = limb.elbow_sign * np.arccos(cos_b)
         lam_hat = lam / n
         u_hat = np.cos(beta) * lam_hat + np.sin(beta) * np.cross(e, lam_hat)
         l_vec = lam - u * u_hat
         l_hat = l_vec / np.linalg.norm(l_vec)
-        if np.linalg.norm(np.cross(u_hat, l_hat)) < params.elbow_sin_min:
-            raise WorkspaceError("singular elbow (upper and lower links aligned)", t=t,
-                                 limb=limb.name)
         q[f"rail_{limb.name}"] = p
         q[f"pu_{limb.name}"] = _signed_angle(rot0[:, 0], u_hat, e)
         q[f"ul_{limb.name}"] = _signed_angle(u_hat, l_hat, e)

@@ -41,21 +41,56 @@ MuJoCo evaluations per sample, the rest Python call overhead and the batched SVD
 
 from __future__ import annotations
 
-import math
 import pickle
+import sys
 
 import mujoco
 import numpy as np
 
+from tripteron_rps import workspace
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import mjcf, modelgen
 from tripteron_rps.engines import mujoco_passes as passes
 from tripteron_rps.errors import WorkspaceError
 
+_WARNED = set()  # MuJoCo warning texts already printed by this process
+
+
+def _warning(message):
+    """MuJoCo's warning callback: one ``warning: mujoco: MESSAGE`` line on stderr.
+
+    A text is printed once per process (MuJoCo repeats a warning at every call that meets its
+    condition; its trailing "Time = ..." is dropped for this).
+    """
+    text = " ".join(str(message).split(" Time = ")[0].split())
+    if text not in _WARNED:
+        _WARNED.add(text)
+        sys.stderr.write(f"warning: mujoco: {text}\n")
+
+
+def install_log_handler():
+    """Route MuJoCo's messages away from the raw terminal and the current folder.
+
+    Warnings go to `_warning` (`mujoco.set_mju_user_warning`, which replaces MuJoCo's default
+    processing: its ``WARNING: ...`` console line and its MUJOCO_LOG.TXT in the current
+    folder), and the default log handler writes no file (``MjLogConfig.logto_file``).
+    Installed when this module is imported, so whenever MuJoCo is used through the project;
+    the callbacks are global to the process.
+    """
+    mujoco.set_mju_user_warning(_warning)
+    config = mujoco.MjLogConfig.get()
+    config.logto_file = False
+    config.set()
+
+
+install_log_handler()
 _CONNECT, _WELD = int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)
 #: Newton tolerances on max |closure residual| [m; weld rotation rows 0.5 sin(angle / 2)].
 TOL_CLOSE, TOL_CLOSE_FALLBACK = 4e-15, 1e-12
+#: Largest condition number of [S J_c^T] accepted [-]: beyond it round-off (1e-16) could reach
+#: 1e-4 of a force. A guard: the shared singularity measure refuses such poses before.
+COND_MAX = 1e12
 
 
 class Engine:
@@ -88,8 +123,6 @@ class Engine:
         self.pose_body = m.site_bodyid[self.pose_site]
         self._jdot = np.zeros((m.neq, 4, 3, m.nv))  # jacp1, jacr1, jacp2, jacr2
         self._mass = np.zeros((m.nv, m.nv))
-        self._ul = np.array([m.jnt_qposadr[m.joint(f"ul_{limb.name}").id]
-                             for limb in params.limbs]) if params.mechanism == "tripteron" else None
         self.newton = passes.Newton(self, (TOL_CLOSE, TOL_CLOSE_FALLBACK))
 
     def _equalities(self, m):
@@ -276,24 +309,6 @@ class Engine:
             q[m.jnt_qposadr[jnt]] += np.arctan2(rel[1, 0], rel[0, 0])
         return q
 
-    def check_pose(self, q, t):
-        """Tripteron: raise WorkspaceError at a singular elbow (|sin| of the ul joint)."""
-        if self._ul is None:
-            return
-        s = [abs(math.sin(q[i])) for i in self._ul]
-        if min(s) < self.params.elbow_sin_min:
-            limb = self.params.limbs[int(np.argmin(s))].name
-            raise WorkspaceError(f"singular elbow (|sin| = {min(s):.3g})", t=t, limb=limb)
-
-    def check_poses(self, qs, ts):
-        """`check_pose` on the samples qs (N, nq) at times ts (N,): raises at the first bad one."""
-        if self._ul is None or qs.shape[0] == 0:
-            return
-        s = np.abs(np.sin(qs[:, self._ul]))
-        bad = s.min(axis=1) < self.params.elbow_sin_min
-        for i in np.flatnonzero(bad):  # np.sin and math.sin may differ in the last bit
-            self.check_pose(qs[i], float(ts[i]))
-
     def diagnose(self, traj, i):
         """After a failed closure: name the limb when the pose is out of reach (Tripteron).
 
@@ -306,17 +321,12 @@ class Engine:
                                         t=float(traj.t[i]))
 
     def check_inputs(self, traj):
-        """3-RPS: leg lengths inside (L_upper, L_lower + L_upper] (ARCHITECTURE.md section 3)."""
-        p = self.params
-        if p.mechanism != "rps":
-            return
-        bad = (traj.q <= p.upper.length) | (traj.q > p.upper.length + p.lower.length)
-        if bad.any():
-            i = int(np.argmax(bad.any(axis=1)))
-            k = int(np.argmax(bad[i]))
-            raise WorkspaceError(f"leg length {traj.q[i, k]:.6g} m outside "
-                                 f"({p.upper.length}, {p.upper.length + p.lower.length}] m",
-                                 t=float(traj.t[i]), limb=str(k + 1))
+        """The models' shared accept/reject decision (`tripteron_rps.workspace.check`).
+
+        Unreachable or singular samples (the analytical kinematics' measure against
+        ``singular_tol``) are refused before MuJoCo solves its own closures.
+        """
+        workspace.check(self.params, traj)
 
     def predict(self, qs, ts, i):
         """Start of sample i's Newton solve: the previous closed q extrapolated in time.
@@ -388,11 +398,11 @@ class Engine:
         tau, lam, report = cl.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
                "rank": report.rank, "cond": report.cond, "lsq": report.residual}
-        bad = report.cond * self.params_singular_tol() > 1.0
-        if bad.any():
+        bad = ~(report.cond <= COND_MAX)
+        if bad.any():  # a guard only: singular poses are refused by `check_inputs`
             i = int(np.argmax(bad))
-            raise WorkspaceError(f"singular pose (condition number {report.cond[i]:.3g})",
-                                 t=float(traj.t[i]))
+            raise WorkspaceError("MuJoCo: [S J_c^T] is numerically singular (condition number "
+                                 f"{report.cond[i]:.3g} > {COND_MAX:.0e})", t=float(traj.t[i]))
         null = report.nullspace[:, self.act.size:]  # lambda part of the self-stress states
         cfrc, com, sites, xpos, xquat = passes.wrench_pass(self, kin["q"], kin["qd"],
                                                            kin["qdd"], lam, null)
@@ -424,10 +434,6 @@ class Engine:
         rhs = np.einsum("nki,ni->nk", b, wr[..., 3:].reshape(wr.shape[0], -1))
         z = -np.linalg.solve(np.einsum("nki,nli->nkl", b, b), rhs[..., None])[..., 0]
         return wr + np.einsum("nk,nkjc->njc", z, basis)
-
-    def params_singular_tol(self):
-        """Threshold on 1 / cond of [S J_c^T] (3-RPS `singular_tol`; Tripteron 1e-12)."""
-        return getattr(self.params, "singular_tol", 1e-12)
 
 
 _CACHE = {}

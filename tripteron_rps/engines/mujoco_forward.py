@@ -23,6 +23,7 @@ import mujoco
 import numpy as np
 
 from tripteron_rps.engines import mjcf, rk4
+from tripteron_rps.errors import TripteronRpsError
 
 #: Largest RK4 sub-step of `simulate` [s]. The equality time constant is max(2 ms, twice the
 #: sub-step), i.e. 2 ms here: MuJoCo's ``refsafe`` clamps it to twice ``opt.timestep`` (the
@@ -60,6 +61,10 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
     Returns:
         Accelerations of the actuated coordinates, shape (N, 3): slider p_i'' [m/s^2]
         (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS).
+
+    Raises:
+        TripteronRpsError: MuJoCo found a non-finite or huge qacc (``mjWARN_BADQACC``) at a
+            sample (the first one named).
     """
     e = _engine(params, variant)
     kin = e.closed_states(traj, _gravity(params, traj))
@@ -75,9 +80,14 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
     if method != "mujoco":
         raise ValueError(f"unknown forward-dynamics method {method!r} (mujoco or kkt)")
     qpos, qvel, ctrl, qacc = d.qpos, d.qvel, d.ctrl, d.qacc
+    bad = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
     for i, (q, v) in enumerate(zip(kin["q"], kin["qd"], strict=True)):
         qpos[:], qvel[:], ctrl[:] = q, v, act[i]
         mujoco.mj_forward(m, d)
+        if bad.number:  # MuJoCo has reset the state: qacc would be silently wrong
+            raise TripteronRpsError(
+                "MuJoCo forward dynamics: acceleration not finite or above MuJoCo's limit "
+                "(mjMAXVAL = 1e10) under the actuator forces given", t=float(traj.t[i]))
         out[i] = qacc[e.act]
     return out
 

@@ -126,8 +126,8 @@ def closure_pass(e, traj, a):
         (q (N, nq), jac (N, n_rows, nv), residual (N,), iterations (N,)).
 
     Raises:
-        WorkspaceError: a singular elbow (`Engine.check_pose`, first bad sample) or a closure
-            that Newton cannot reach (`Engine.diagnose` names the limb when it can).
+        WorkspaceError: a closure that Newton cannot reach (`Engine.diagnose` names the limb
+            when it can); singular samples are refused before (`Engine.check_inputs`).
     """
     m, d = e.m, e.d
     n, ts = traj.t.size, traj.t
@@ -157,7 +157,6 @@ def closure_pass(e, traj, a):
             q[k] = value
         out = close(q)
         if out is None:
-            e.check_poses(qs[:i], ts[:i])
             e.diagnose(traj, i)
             e.close(q, float(ts[i]))  # raises WorkspaceError with Newton's message
             raise WorkspaceError("MuJoCo loop closure failed", t=float(ts[i]))
@@ -165,7 +164,6 @@ def closure_pass(e, traj, a):
         jflat[i] = d.efc_J
     if d.nefc != e.n_rows:
         raise RuntimeError(f"{d.nefc} equality rows, expected {e.n_rows}")
-    e.check_poses(qs, ts)
     return qs, jac, residual, iterations
 
 

@@ -6,8 +6,8 @@ The mechanism is the tree of the generated URDF plus the loop closures of `model
 1. Kinematics from the actuated coordinates only (`pinocchio_kinematics.positions`): Newton on
    the closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
    or the level home pose (3-RPS), warm-started along the trajectory (sequentially, or coarse
-   to fine when the inputs are smooth enough); `check_singular` stops at a singular elbow /
-   platform pose.
+   to fine when the inputs are smooth enough), after the models' shared workspace decision
+   (`tripteron_rps.workspace.check`: unreachable or singular samples are refused first).
 2. qd from J_c qd = 0 and qdd from J_c qdd = -J_c' qd, the drift J_c' qd from the closure
    frames' classical accelerations after `forwardKinematics(q, qd, 0)`
    (`pinocchio_kinematics.rates`).

@@ -23,7 +23,9 @@ first sample). Then, as issue 6 asks, without per-sample model work
   coarse pass does, the whole trajectory is redone sequentially, so errors name the first bad
   sample exactly as the sequential pass does.
 
-`check_singular` stops at a singular elbow / platform pose. Step 2 (`rates`): qd from
+Before any solve, `tripteron_rps.workspace.check` takes the accept/reject decision shared by
+every model (unreachable or singular samples, by the analytical kinematics' measure; the
+engine's own kinematics is then solved from the loop constraints). Step 2 (`rates`): qd from
 J_c qd = 0, qdd from J_c qdd = -J_c' qd (`closed_loop.complete_rates`, batched), the drift
 J_c' qd from each closure frame's classical acceleration at qdd = 0 (`_frame_drift`, from
 ``data.v``, ``data.a`` after `forwardKinematics(q, qd, 0)`), and M qdd + h = `rnea`.
@@ -34,6 +36,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import workspace
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
@@ -76,49 +79,6 @@ def _start(eng, params, traj, variant, s0):
         q[eng.act_q] = s_home + (s0 - s_home) * i / n
         q = _newton(eng, q, traj.t[0]).q
     return q
-
-
-def check_singular(eng, params, qs, jacs, t):
-    """Raise a WorkspaceError at the first singular sample (batched over the samples given).
-
-    Tripteron: |sin| of an elbow angle (joint ul_i, the angle between upper and lower link)
-    below ``elbow_sin_min``; 3-RPS: sigma_min / sigma_max of J_c's passive columns below
-    ``singular_tol`` (SVD of the samples whose Frobenius bound does not already clear it).
-
-    Args:
-        qs: Configurations, shape (N, nq); jacs: J_c, shape (N, m, nv); t: times (N,) [s].
-    """
-    if not len(qs):
-        return
-    if params.mechanism == "tripteron":
-        m, ids = eng.model, eng.sys.joint_ids
-        cols = [m.idx_qs[ids[f"ul_{limb.name}"]] for limb in params.limbs]
-        sin = np.abs(np.sin(qs[:, cols]))
-        bad = sin < params.elbow_sin_min
-        if bad.any():
-            i = int(np.argmax(bad.any(axis=1)))
-            k = int(np.argmax(bad[i]))
-            raise WorkspaceError(f"singular elbow (|sin| = {sin[i, k]:.3g})", t=float(t[i]),
-                                 limb=params.limbs[k].name)
-    else:
-        jp = jacs[:, :, eng.sys.passive]
-        # sigma_min >= 1 / |J^-1|_F and sigma_max <= |J|_F: the SVD only where this lower
-        # bound of the ratio is below the threshold (or not finite)
-        try:
-            bound = 1.0 / (np.sqrt(np.sum(np.linalg.inv(jp) ** 2, axis=(1, 2)))
-                           * np.sqrt(np.sum(jp**2, axis=(1, 2))))
-        except np.linalg.LinAlgError:
-            bound = np.zeros(len(qs))
-        ratio = bound.copy()
-        check = ~(bound >= params.singular_tol)
-        if check.any():
-            sv = np.linalg.svd(jp[check], compute_uv=False)
-            ratio[check] = sv[:, -1] / sv[:, 0]
-        bad = ratio < params.singular_tol
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise WorkspaceError(f"singular pose (sigma_min/sigma_max = {ratio[i]:.3g})",
-                                 t=float(t[i]))
 
 
 def lagrange(nodes, x):
@@ -222,7 +182,6 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
                 newton = cl.newton_passive(evaluate, q, passive, integrate=integrate,
                                            tol=NEWTON_TOL)
             except cl.ClosureError as exc:
-                check_singular(eng, params, qs[:j], jacs[:j], t)  # earlier first
                 if params.mechanism == "tripteron":
                     modelgen.tripteron_assembly(params, traj.q[i], variant, t=float(t[j]))
                 raise WorkspaceError(f"the loops cannot be closed ({exc})",
@@ -404,6 +363,7 @@ def positions(eng, params, traj, variant, s):
         end-effector frame's,
         ``closure_residual`` and ``newton_iterations`` (N,), ``stride`` (1: sequential).
     """
+    workspace.check(params, traj)  # the models' shared accept/reject decision
     n = len(traj)
     out = _allocate(eng, n)
     stride = _stride(traj.t, s)
@@ -414,7 +374,6 @@ def positions(eng, params, traj, variant, s):
             out, stride = _allocate(eng, n), 1
     if stride == 1:
         _sequential(eng, params, traj, variant, s, np.arange(n), out)
-    check_singular(eng, params, out["q"], out["jac"], traj.t)
     rot, trans = out.pop("rot"), out.pop("trans")
     out["frame_rot"], out["frame_pos"] = eng.frame_poses(rot, trans)
     out["ee_rot"], out["ee_pos"] = eng.ee_pose(rot, trans)
