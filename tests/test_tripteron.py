@@ -24,6 +24,7 @@ import tripteron_cases as tc
 from tripteron_rps import tripteron
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.tripteron import kinematics, solve
+from tripteron_rps.tripteron_kinematics import singularity_measure
 
 CASES = ["eq71", "multisine0", "multisine1", "random0", "random1"]
 
@@ -260,9 +261,9 @@ def test_singular_elbow_names_time_and_limb():
         solve(p, tc.states_trajectory(r, rd, rdd))
     assert info.value.limb == "z" and info.value.t == 13.0 and "singular" in info.value.message
     # A raised threshold makes an ordinary pose singular, and the first bad sample is named.
-    k = kinematics(p, r[:13], rd[:13], rdd[:13])
-    worst = np.unravel_index(np.argmin(k.sin_elbow), k.sin_elbow.shape)
-    threshold = float(k.sin_elbow[worst]) * (1 + 1e-9)
+    measure = singularity_measure(p, r[:13])  # (samples, limbs)
+    worst = np.unravel_index(np.argmin(measure), measure.shape)
+    threshold = float(measure[worst]) * (1 + 1e-9)
     with pytest.raises(WorkspaceError) as info:
-        solve(dataclasses.replace(p, elbow_sin_min=threshold), tc.states_trajectory(r, rd, rdd))
-    assert (info.value.limb, info.value.t) == (tc.LIMBS[worst[0]], float(worst[1]))
+        solve(dataclasses.replace(p, singular_tol=threshold), tc.states_trajectory(r, rd, rdd))
+    assert (info.value.limb, info.value.t) == (tc.LIMBS[worst[1]], float(worst[0]))
