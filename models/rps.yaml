@@ -3,9 +3,9 @@
 mechanism: rps
 gravity: {value: 9.81, unit: m/s^2, source: "assumption (issue 3): the paper neglects gravity; trajectory files may set gravity = 0.0"}
 singular_tol:
-  value: 1.0e-2
+  value: 2.0e-2
   unit: "-"
-  source: "measured (docs/singularity.md): a pose is refused when sigma_min/sigma_max of the platform's closure Jacobian (rotation columns times the platform radius) is below this; the three models then still agree to ~1e-11 relative, while they part at ~1e-9 relative below ~3e-3"
+  source: "measured (docs/singularity.md, python -m validate.singularity_scan): a pose is refused when sigma_min/sigma_max of the platform's closure Jacobian on (p, r_p dtheta) at locked legs is below this; above it the three models agree to <= 1.3e-12 relative and <= 3e-10 N, while they part by 2e-10 .. 6e-10 relative at 5e-3 .. 9e-4"
 geometry:
   leg_angles: {value: [0.0, 120.0, 240.0], unit: deg, source: "assumption (issue 3): legs at alpha_k on base and platform"}
   base_radius: {value: 0.200, unit: m, source: "assumption (issue 3): A_k = r_b (cos alpha_k, sin alpha_k, 0)"}

@@ -3,9 +3,9 @@
 mechanism: tripteron
 gravity: {value: 9.81, unit: m/s^2, source: "paper section 5: gravity vector -9.81 k m/s^2"}
 singular_tol:
-  value: 1.0e-2
+  value: 2.0e-2
   unit: "-"
-  source: "measured (docs/singularity.md): a pose is refused when a limb's sigma_min/sigma_max of its passive Jacobian block, tan(phi'/2) with phi' the elbow angle from stretched or folded, is below this (about 1.15 deg); the three models then still agree to ~1e-11 relative, while they part at ~1e-9 relative near 5e-4 and by 3e2 N at 1.6e-6 (1e-12 m short of a stretched limb)"
+  source: "measured (docs/singularity.md, python -m validate.singularity_scan): a pose is refused when a limb's sigma_min/sigma_max of its passive Jacobian block (tip-speed units), tan(phi'/2) with phi' the elbow angle from stretched or folded, is below this (phi' < 2.3 deg); above it the three models agree to <= 6e-13 relative and <= 4e-10 N, while they part by ~1e-9 relative at 4.9e-4 and by 3.3e2 N (5.6e-5) at 1.55e-6, 1e-12 m short of a stretched limb"
 limbs:
   x:
     axis: {value: [1.0, 0.0, 0.0], unit: "-", source: "paper section 2: rails along i, j, k"}

@@ -340,13 +340,26 @@ def _solve(params, t, d, d_dot, d_ddot, lean=False):
     return t, (dc, dd, ddd), p, r
 
 
+def _head(x, j):
+    """The first j samples of x (None stays None)."""
+    return None if x is None else np.asarray(x)[:j]
+
+
 def _kinematics(params, t, d, d_dot, d_ddot, lean=False):
     """`kinematics` component-first (leg data (3, N)) and without J: the model's path.
 
     With `lean`, only the entries the dynamics needs (`LEAN`; R from e per block). The
-    workspace decision (`check_workspace`) is taken here.
+    workspace decision (`check_workspace`) is taken here: the first bad sample is named, so
+    when the assembly fails at a sample (a fold, where the measure has gone to 0), the samples
+    before it are checked for a singular pose first.
     """
-    t, (dc, dd, ddd), p, r = _solve(params, t, d, d_dot, d_ddot, lean)
+    try:
+        t, (dc, dd, ddd), p, r = _solve(params, t, d, d_dot, d_ddot, lean)
+    except WorkspaceError as exc:
+        j = 0 if exc.t is None else int(np.searchsorted(np.asarray(t, dtype=float), exc.t))
+        if j > 0:  # raises at an earlier singular sample, if any
+            _kinematics(params, t[:j], d[:j], _head(d_dot, j), _head(d_ddot, j), lean)
+        raise
     ratio = r["ratio"]
     close = ratio < params.singular_tol
     if close.any():  # exact where it decides, as `singularity_ratio`

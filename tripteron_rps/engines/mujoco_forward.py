@@ -63,8 +63,9 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
         (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS).
 
     Raises:
-        TripteronRpsError: MuJoCo found a non-finite or huge qacc (``mjWARN_BADQACC``) at a
-            sample (the first one named).
+        TripteronRpsError: MuJoCo found a non-finite or huge actuator force, position,
+            velocity or acceleration (its ``mjWARN_BAD*`` warnings) at a sample (the first one
+            named).
     """
     e = _engine(params, variant)
     kin = e.closed_states(traj, _gravity(params, traj))
@@ -80,16 +81,31 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
     if method != "mujoco":
         raise ValueError(f"unknown forward-dynamics method {method!r} (mujoco or kkt)")
     qpos, qvel, ctrl, qacc = d.qpos, d.qvel, d.ctrl, d.qacc
-    bad = d.warning[int(mujoco.mjtWarning.mjWARN_BADQACC)]
     for i, (q, v) in enumerate(zip(kin["q"], kin["qd"], strict=True)):
         qpos[:], qvel[:], ctrl[:] = q, v, act[i]
         mujoco.mj_forward(m, d)
-        if bad.number:  # MuJoCo has reset the state: qacc would be silently wrong
-            raise TripteronRpsError(
-                "MuJoCo forward dynamics: acceleration not finite or above MuJoCo's limit "
-                "(mjMAXVAL = 1e10) under the actuator forces given", t=float(traj.t[i]))
+        _check_values(d, traj.t[i])
         out[i] = qacc[e.act]
     return out
+
+
+#: MuJoCo's bad-value warnings: after each, MuJoCo has zeroed the value or reset the state.
+_BAD_VALUES = {int(mujoco.mjtWarning.mjWARN_BADCTRL): "actuator force",
+               int(mujoco.mjtWarning.mjWARN_BADQACC): "acceleration",
+               int(mujoco.mjtWarning.mjWARN_BADQPOS): "position",
+               int(mujoco.mjtWarning.mjWARN_BADQVEL): "velocity"}
+
+
+def _check_values(d, t):
+    """Raise at a MuJoCo bad-value warning of `d` (its result would be silently wrong).
+
+    Args:
+        d: MjData after `mj_forward`; t: the sample's time [s].
+    """
+    for kind, what in _BAD_VALUES.items():
+        if d.warning[kind].number:
+            raise TripteronRpsError(f"MuJoCo forward dynamics: {what} not finite or above "
+                                    "MuJoCo's limit (mjMAXVAL = 1e10)", t=float(t))
 
 
 def kkt_acceleration(e, q, v, ctrl, stabilise=0.0):
