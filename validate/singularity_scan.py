@@ -31,7 +31,7 @@ from tripteron_rps.trajectory import Trajectory
 MODELS = ("analytic", "pinocchio", "mujoco")
 PAIRS = (("analytic", "pinocchio"), ("analytic", "mujoco"), ("pinocchio", "mujoco"))
 EPS = (1e-1, 1e-2, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11,
-       1e-12)  # [m]
+       1e-12)  # distances from the singularity: [m] (Tripteron), of the path parameter (3-RPS)
 N = 8  # samples per trajectory
 FOLD_TARGET = np.array([0.25, 0.25, 0.161])  # [m] 3-RPS legs whose straight path ends at a fold
 
@@ -66,8 +66,9 @@ def rps_legs(s):
 
 def _rps_measure(params, s):
     """The 3-RPS measure at path parameter s, the legs moved there from home in 200 samples."""
+    t = np.linspace(0.0, 1.0, 200)
     d = rps_legs(np.linspace(0.0, s, 200))
-    traj = Trajectory.from_arrays("rps", np.linspace(0.0, 1.0, 200), d, 0 * d, 0 * d)
+    traj = Trajectory.from_arrays("rps", t, d, np.gradient(d, t, axis=0), 0 * d)
     return float(workspace.singularity_measure(params, traj)[-1])
 
 
@@ -111,8 +112,7 @@ def row(params, traj):
 
 def main(out=sys.stdout):
     """Print the two tables (Markdown)."""
-    head = ("| eps [m] | measure | max abs act [N] | " + " | ".join(
-        f"{a[0]}-{b[0]} abs, rel" for a, b in PAIRS) + " |")
+    pairs = " | ".join(f"{a[0]}-{b[0]} abs [N], rel" for a, b in PAIRS)
     with tempfile.TemporaryDirectory() as folder:
         for mech in ("tripteron", "rps"):
             params = unchecked_params(mech, folder)
@@ -120,7 +120,8 @@ def main(out=sys.stdout):
             print(f"\n{mech}" + ("" if s_fold is None else f" (fold at s* = {s_fold:.15g}, "
                                                             f"legs {rps_legs(s_fold)} m)"),
                   file=out)
-            print(head, file=out)
+            short = "u + l - abs(lambda_x) [m]" if s_fold is None else "s* - s [-]"
+            print(f"| {short} | measure | max abs act [N] | {pairs} |", file=out)
             print("|" + " --- |" * (3 + len(PAIRS)), file=out)
             for eps in EPS:
                 traj = tripteron_case(params, eps) if s_fold is None else rps_case(s_fold, eps)

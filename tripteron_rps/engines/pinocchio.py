@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import workspace
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import pinocchio_kinematics as kinematics
@@ -188,6 +189,7 @@ def solve_detailed(params, traj, variant="modified"):
         WorkspaceError: unreachable or singular pose, naming the first bad sample's time.
     """
     mech = params.mechanism
+    workspace.check(params, traj)  # the models' shared accept/reject decision, before any build
     params = params.with_gravity(traj.effective_gravity(params))
     variant = variant if mech == "tripteron" else "modified"
     engine = pinocchio_state.engine(params, variant)

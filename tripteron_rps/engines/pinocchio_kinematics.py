@@ -23,9 +23,8 @@ first sample). Then, as issue 6 asks, without per-sample model work
   coarse pass does, the whole trajectory is redone sequentially, so errors name the first bad
   sample exactly as the sequential pass does.
 
-Before any solve, `tripteron_rps.workspace.check` takes the accept/reject decision shared by
-every model (unreachable or singular samples, by the analytical kinematics' measure; the
-engine's own kinematics is then solved from the loop constraints). Step 2 (`rates`): qd from
+`pinocchio.solve_detailed` has refused unreachable or singular samples before (the models'
+shared decision, `tripteron_rps.workspace.check`). Step 2 (`rates`): qd from
 J_c qd = 0, qdd from J_c qdd = -J_c' qd (`closed_loop.complete_rates`, batched), the drift
 J_c' qd from each closure frame's classical acceleration at qdd = 0 (`_frame_drift`, from
 ``data.v``, ``data.a`` after `forwardKinematics(q, qd, 0)`), and M qdd + h = `rnea`.
@@ -36,7 +35,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from tripteron_rps import workspace
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
@@ -363,7 +361,6 @@ def positions(eng, params, traj, variant, s):
         end-effector frame's,
         ``closure_residual`` and ``newton_iterations`` (N,), ``stride`` (1: sequential).
     """
-    workspace.check(params, traj)  # the models' shared accept/reject decision
     n = len(traj)
     out = _allocate(eng, n)
     stride = _stride(traj.t, s)
