@@ -349,13 +349,14 @@ def _kinematics(params, t, d, d_dot, d_ddot, lean=False):
     """`kinematics` component-first (leg data (3, N)) and without J: the model's path.
 
     With `lean`, only the entries the dynamics needs (`LEAN`; R from e per block). The
-    workspace decision (`check_workspace`) is taken here: the first bad sample is named, so
-    when the assembly fails at a sample (a fold, where the measure has gone to 0), the samples
-    before it are checked for a singular pose first.
+    workspace decision (`check_workspace`) is taken here: leg lengths first (any sample), then
+    the first bad sample is named, so when the assembly fails at a sample (a fold, where the
+    measure has gone to 0), the samples before it are checked for a singular pose first.
     """
+    check_leg_lengths(params, np.asarray(t, dtype=float), np.asarray(d, dtype=float))
     try:
         t, (dc, dd, ddd), p, r = _solve(params, t, d, d_dot, d_ddot, lean)
-    except WorkspaceError as exc:
+    except WorkspaceError as exc:  # no assembly at exc.t
         j = 0 if exc.t is None else int(np.searchsorted(np.asarray(t, dtype=float), exc.t))
         if j > 0:  # raises at an earlier singular sample, if any
             _kinematics(params, t[:j], d[:j], _head(d_dot, j), _head(d_ddot, j), lean)
