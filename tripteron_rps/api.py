@@ -3,15 +3,17 @@
 from __future__ import annotations
 
 import importlib
+from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
 
+from .blas import single_thread
+from .choices import MODELS, VARIANTS
 from .columns import COLUMNS
 from .errors import InputError, TripteronRpsError
 
-MODELS = ("analytic", "pinocchio", "mujoco")
-VARIANTS = ("modified", "original")
+__all__ = ["MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_detailed"]
 _ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
 
 
@@ -22,8 +24,7 @@ def _module(model):
     return importlib.import_module(f"tripteron_rps.engines.{model}")
 
 
-def solve_array(params, traj, model="analytic", variant="modified"):
-    """Like `solve`, but return the bare array, shape (N, len(COLUMNS[mechanism]))."""
+def _check(params, traj, model, variant):
     mech = traj.mechanism
     if params.mechanism != mech:
         raise InputError(f"parameters are for {params.mechanism!r}, the trajectory for {mech!r}",
@@ -35,22 +36,51 @@ def solve_array(params, traj, model="analytic", variant="modified"):
     if variant == "original" and (mech != "tripteron" or model == "analytic"):
         raise InputError("variant 'original' (the over-constrained Tripteron) exists only for the "
                          "Tripteron engines (--model pinocchio or mujoco)")
-    try:
-        if model == "analytic":
-            out = importlib.import_module(_ANALYTIC[mech]).solve(params, traj)
-        else:
-            out = _module(model).solve(params, traj, variant=variant)
-    except TripteronRpsError as exc:
-        raise exc.located(file=traj.source or None) from None
+
+
+def _finite(out, traj, model):
+    """Raise on the first non-finite entry of a model's table (its time and column named)."""
     # one reduction tells whether anything is non-finite (NaN and inf propagate through a sum);
     # only then locate the first bad entry
     bad = None if np.isfinite(out.sum()) else ~np.isfinite(out)
     if bad is not None and bad.any():
         row = int(np.argmax(bad.any(axis=1)))
-        col = COLUMNS[mech][int(np.argmax(bad[row]))]
+        col = COLUMNS[traj.mechanism][int(np.argmax(bad[row]))]
         raise TripteronRpsError(f"model {model} produced a non-finite {col}",
                                 file=traj.source or None, t=float(traj.t[row]))
     return out
+
+
+def _engine_run(params, traj, model, variant):
+    """(table, state names, state array (N, nq + 2 nv), one-line report) of an engine."""
+    from .engines import state
+
+    if model == "pinocchio":
+        from .engines import pinocchio
+
+        res = pinocchio.solve_detailed(params, traj, variant)
+        names, values = state.state_table(*state.pinocchio_names(res.model), res.q, res.v, res.a)
+        return res.table, names, values, "pinocchio: " + res.summary()
+    from .engines import mujoco
+
+    table, rep = mujoco.solve_with_report(params, traj, variant)
+    names, values = state.state_table(*state.mujoco_names(mujoco.engine(params, variant).m),
+                                      rep["q"], rep["qd"], rep["qdd"])
+    return table, names, values, mujoco.report_line(rep)
+
+
+def solve_array(params, traj, model="analytic", variant="modified"):
+    """Like `solve`, but return the bare array, shape (N, len(COLUMNS[mechanism]))."""
+    _check(params, traj, model, variant)
+    try:
+        with single_thread():
+            if model == "analytic":
+                out = importlib.import_module(_ANALYTIC[traj.mechanism]).solve(params, traj)
+            else:
+                out = _module(model).solve(params, traj, variant=variant)
+    except TripteronRpsError as exc:
+        raise exc.located(file=traj.source or None) from None
+    return _finite(out, traj, model)
 
 
 def solve(params, traj, model="analytic", variant="modified"):
@@ -71,3 +101,41 @@ def solve(params, traj, model="analytic", variant="modified"):
             limb named).
     """
     return pd.DataFrame(solve_array(params, traj, model, variant), columns=COLUMNS[traj.mechanism])
+
+
+@dataclass(frozen=True)
+class Solution:
+    """One solve with what an engine found on the way (`solve_detailed`).
+
+    Attributes:
+        table: The section-5 table (`solve`'s).
+        state: Engines: the tree state, columns ``q_<joint>``, ``qd_<joint>``, ``qdd_<joint>``
+            (`tripteron_rps.engines.state`); None for the analytical model.
+        report: Engines: one line on the closed-loop least-squares solve (rank and condition
+            number of [S J_c^T], residuals); None for the analytical model.
+    """
+
+    table: pd.DataFrame
+    state: pd.DataFrame | None
+    report: str | None
+
+
+def solve_detailed(params, traj, model="analytic", variant="modified"):
+    """`solve` plus the engine's tree state and its least-squares report, from one solve.
+
+    Args:
+        params, traj, model, variant: As for `solve`.
+
+    Returns:
+        `Solution`.
+    """
+    _check(params, traj, model, variant)
+    if model == "analytic":
+        return Solution(solve(params, traj, model, variant), None, None)
+    try:
+        with single_thread():
+            out, names, values, report = _engine_run(params, traj, model, variant)
+    except TripteronRpsError as exc:
+        raise exc.located(file=traj.source or None) from None
+    table = pd.DataFrame(_finite(out, traj, model), columns=COLUMNS[traj.mechanism])
+    return Solution(table, pd.DataFrame(values, columns=names), report)

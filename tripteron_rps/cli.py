@@ -1,4 +1,8 @@
-"""The `tripteron-rps` command (ARCHITECTURE.md section 6)."""
+"""The `tripteron-rps` command (ARCHITECTURE.md section 6).
+
+Only argparse and light modules are imported at the top: numpy, pandas, sympy and the engines
+load when a command runs, so that ``--help`` and usage errors return at once.
+"""
 
 from __future__ import annotations
 
@@ -9,59 +13,98 @@ import tempfile
 import warnings
 from pathlib import Path
 
-from .api import MODELS, VARIANTS, solve
+from .choices import MODELS, VARIANTS
 from .errors import TripteronRpsError
-from .params import load_params
-from .trajectory import load_trajectory
+
+FULL_PRECISION = 17  # significant digits of %.17g: every float64 reads back bit-identical
 
 
-def write_csv_atomic(table, out):
-    """Write a table as CSV at full precision; the file appears only once it is complete."""
+def write_csv_atomic(table, out, precision=FULL_PRECISION):
+    """Write a table as CSV with `precision` significant digits (default: full).
+
+    `out` ``"-"`` writes to stdout; a file appears only once it is complete.
+    """
+    fmt = f"%.{precision}g"
+    if str(out) == "-":
+        table.to_csv(sys.stdout, index=False, float_format=fmt, lineterminator="\n")
+        sys.stdout.flush()
+        return
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
     try:
         with os.fdopen(fd, "w", newline="") as f:
-            table.to_csv(f, index=False, float_format="%.17g")
+            table.to_csv(f, index=False, float_format=fmt)
         os.replace(tmp, out)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
 
 
+def _precision(text):
+    """The type of --precision: significant digits, 1 to 17."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= FULL_PRECISION:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number from 1 to 17")
+    return n
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog="tripteron-rps", description=__doc__)
+    parser = argparse.ArgumentParser(prog="tripteron-rps", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="inverse dynamics of one trajectory with one model")
     p.add_argument("mechanism", choices=("tripteron", "rps"))
     p.add_argument("trajectory", help="trajectory file (.toml expressions or .csv samples)")
-    p.add_argument("--out", required=True, help="output CSV (ARCHITECTURE.md section 5 columns)")
+    p.add_argument("--out", required=True,
+                   help="output CSV (ARCHITECTURE.md section 5 columns); '-' for stdout")
     p.add_argument("--model", choices=MODELS, default="analytic")
     p.add_argument("--variant", choices=VARIANTS, default="modified")
     p.add_argument("--params", default=None,
                    help="parameter yaml (default: models/<mechanism>.yaml)")
+    p.add_argument("--precision", type=_precision, default=FULL_PRECISION, metavar="N",
+                   help="significant digits of the numbers written (default 17: full, "
+                   "every value reads back exactly)")
+    p.add_argument("--state", action="store_true",
+                   help="engines: add the tree state the engine solved, columns q_<joint>, "
+                   "qd_<joint>, qdd_<joint> (rad or m, per s, per s^2)")
     p.add_argument("--report", action="store_true",
                    help="engines: print the closed-loop least-squares report (rank and condition "
                    "number of [S J_c^T], closure residual) on stderr")
     return parser
 
 
-def engine_report(params, traj, model, variant):
-    """One line on the engine's closed-loop solve: rank, condition number, residuals."""
-    if model == "pinocchio":
-        from .engines import pinocchio
-
-        return "pinocchio: " + pinocchio.solve_detailed(params, traj, variant).summary()
-    from .engines import mujoco
-
-    _, rep = mujoco.solve_with_report(params, traj, variant)
-    return (f"mujoco: [S J_c^T] rank {int(rep['rank'].min())}..{int(rep['rank'].max())}; "
-            f"cond <= {rep['cond'].max():.3g}; least-squares residual <= {rep['lsq'].max():.1e}; "
-            f"closure residual <= {rep['residual'].max():.1e}")
-
-
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(f"warning: {message}", file=sys.stderr)
+
+
+def _solve(args):
+    """The `solve` command: returns the table to write (section 5, then --state's columns)."""
+    from . import progress
+    from .api import solve, solve_detailed
+    from .params import load_params
+    from .trajectory import load_trajectory
+
+    if args.state and args.model == "analytic":
+        raise TripteronRpsError("--state: the analytical models give no engine tree state; "
+                                "use --model pinocchio or --model mujoco")
+    progress.enable(sys.stderr.isatty())
+    params = load_params(args.params or args.mechanism)
+    if params.mechanism != args.mechanism:
+        raise TripteronRpsError(f"parameter file is for {params.mechanism!r}", file=args.params)
+    traj = load_trajectory(args.trajectory, mechanism=args.mechanism)
+    if args.model == "analytic" or not (args.state or args.report):
+        return solve(params, traj, model=args.model, variant=args.variant)
+    sol = solve_detailed(params, traj, model=args.model, variant=args.variant)
+    if args.report:
+        print(f"info: {sol.report}", file=sys.stderr)
+    if not args.state:
+        return sol.table
+    import pandas as pd
+
+    return pd.concat([sol.table, sol.state], axis=1)
 
 
 def main(argv=None):
@@ -69,19 +112,13 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     warnings.showwarning = _warning_line
     try:
-        params = load_params(args.params or args.mechanism)
-        if params.mechanism != args.mechanism:
-            raise TripteronRpsError(f"parameter file is for {params.mechanism!r}",
-                                    file=args.params)
-        traj = load_trajectory(args.trajectory, mechanism=args.mechanism)
-        table = solve(params, traj, model=args.model, variant=args.variant)
-        write_csv_atomic(table, args.out)
-        if args.report and args.model != "analytic":
-            print(f"info: {engine_report(params, traj, args.model, args.variant)}",
-                  file=sys.stderr)
+        write_csv_atomic(_solve(args), args.out, args.precision)
     except TripteronRpsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # `--out - | head`: the reader left; Python's documented recipe
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except OSError as exc:
         print(f"error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2

@@ -52,3 +52,18 @@ def column_groups(mechanism):
     if mechanism == "rps":
         groups["pose"] = list(RPS_POSE)
     return groups
+
+
+#: prefixes of the columns `solve --state` adds (the engine's tree state, `engines.state`)
+STATE_PREFIXES = ("q_", "qd_", "qdd_")
+
+
+def is_output_column(mechanism, name):
+    """True for a column of `solve`'s output that is not a trajectory input.
+
+    The section-5 columns other than ``t`` and the inputs, and the ``--state`` columns: a
+    trajectory reader given a `solve` output ignores these (with one warning).
+    """
+    if name == "t" or name in INPUTS[mechanism]:
+        return False
+    return name in COLUMNS[mechanism] or name.startswith(STATE_PREFIXES)

@@ -387,7 +387,8 @@ class Engine:
         n = traj.t.size
         tau, lam, report = cl.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
-               "rank": report.rank, "cond": report.cond, "lsq": report.residual}
+               "rank": report.rank, "cond": report.cond, "lsq": report.residual,
+               "q": kin["q"], "qd": kin["qd"], "qdd": kin["qdd"]}
         bad = report.cond * self.params_singular_tol() > 1.0
         if bad.any():
             i = int(np.argmax(bad))
@@ -450,12 +451,20 @@ def solve_with_report(params, traj, variant="modified"):
     Returns:
         (table (N, len(COLUMNS)), dict of (N,) arrays: ``rank`` and ``cond`` of [S J_c^T],
         ``lsq`` its least-squares residual [N, N m], ``residual`` max |closure residual|
-        [m; weld rotation rows: 0.5 * sin(angle / 2)], ``iterations`` Newton steps).
+        [m; weld rotation rows: 0.5 * sin(angle / 2)], ``iterations`` Newton steps; and the
+        tree state ``q`` (N, nq), ``qd``, ``qdd`` (N, nv) in MuJoCo's coordinates).
     """
     if traj.mechanism != params.mechanism:
         raise ValueError("parameters and trajectory are for different mechanisms")
     gravity = params.gravity if traj.gravity is None else traj.gravity
     return engine(params, variant).run(traj, gravity)
+
+
+def report_line(rep):
+    """One line on the closed-loop solve from `solve_with_report`'s report."""
+    return (f"mujoco: [S J_c^T] rank {int(rep['rank'].min())}..{int(rep['rank'].max())}; "
+            f"cond <= {rep['cond'].max():.3g}; least-squares residual <= {rep['lsq'].max():.1e}; "
+            f"closure residual <= {rep['residual'].max():.1e}")
 
 
 def solve(params, traj, variant="modified"):

@@ -30,6 +30,7 @@ import math
 import mujoco
 import numpy as np
 
+from tripteron_rps import progress
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.errors import WorkspaceError
 
@@ -142,7 +143,7 @@ def closure_pass(e, traj, a):
     tangent, act_q = np.zeros((3, m.nv)), e.act_q.tolist()
     inputs = a.tolist()
     close = e.newton.close
-    for i in range(1, n):
+    for i in progress.iterate(range(1, n), "mujoco: closure"):
         if i < 4:
             q = e.predict(qs, ts, i)
         elif linear:
@@ -194,7 +195,7 @@ def rate_pass(e, qs, qd):
         calls.append((buf[j, 0], buf[j, 1] if weld else None, site_xpos[s1], b1,
                       buf[j, 2], buf[j, 3] if weld else None, site_xpos[s2], b2))
     weld_frames = [(weld_rot[:, w], site_xmat[s]) for w, s in enumerate(e._weld_site2)]
-    for i in range(n):
+    for i in progress.iterate(range(n), "mujoco: rates"):
         qpos[:] = qs[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
@@ -237,7 +238,7 @@ def wrench_pass(e, qs, qd, qdd, lam, null):
     rigid = e.params.mechanism == "rps"  # the platform pose is a body's, not a site's
     body_pos, body_quat = d.xpos[e.pose_body], d.xquat[e.pose_body]
     shifted = lam[None] + null.transpose(2, 0, 1)  # (k, N, n_rows): lambda + each direction
-    for i in range(n):
+    for i in progress.iterate(range(n), "mujoco: wrenches"):
         qpos[:] = qs[i]
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)

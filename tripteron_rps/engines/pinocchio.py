@@ -47,6 +47,7 @@ from dataclasses import dataclass
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import progress
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import pinocchio_kinematics as kinematics
@@ -93,6 +94,7 @@ class PinocchioResult:
     seconds: float
     n_rows: int = 0
     n_unknowns: int = 0
+    model: object = None  # the pinocchio.Model solved (its joint names: `engines.state`)
 
     def summary(self):
         """One line of the least-squares report.
@@ -141,7 +143,7 @@ def _wrenches(engine, kin, lam):
     n, n_out = lam.shape[0], len(engine.out_joints)
     tau, f_loc = np.zeros((n, engine.nv)), np.zeros((n, n_out, 6))
     fext_views, f_views, fext_all = engine.fext_views, engine.f_views, engine.fext
-    for i in range(n):
+    for i in progress.iterate(range(n), "pinocchio: wrenches"):
         for view, row in zip(fext_views, fext[i], strict=True):
             view[:] = row
         tau[i] = pin.rnea(model, data, q[i], v[i], a[i], fext_all)
@@ -225,7 +227,7 @@ def solve_detailed(params, traj, variant="modified"):
         table, kin["q"], kin["v"], kin["a"], kin["closure_residual"], kin["velocity_residual"],
         kin["newton_iterations"], rep.rank, rep.cond, crank, rep.residual,
         np.max(np.abs(tau_check - tau @ engine.selection.T), axis=1), null_force, seconds,
-        n_rows, 3 + n_rows)
+        n_rows, 3 + n_rows, engine.model)
 
 
 def _min_norm_moments(engine, kin, rep, joints):

@@ -34,6 +34,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import progress
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
@@ -198,7 +199,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
     t = traj.t[rows]
     idx, w = extrapolation_weights(t)
     qs[:first], jacs[:first] = out["q"][rows[:first]], out["jac"][rows[:first]]
-    for j in range(first, n):
+    for j in progress.iterate(range(first, n), "pinocchio: closure"):
         i = rows[j]
         q = _start(eng, params, traj, variant, s[0]) if j == 0 else _predict(
             model, qs, j, idx, w)
@@ -461,7 +462,7 @@ def rates(eng, kin, sd, sdd):
     v = cl.complete_rates(kin["jac"], act, pas, sd)
     vel, acc = np.zeros((n, n_j, 6)), np.zeros((n, n_j, 6))
     v_views, a_views = eng.v_views, eng.a_views
-    for i in range(n):
+    for i in progress.iterate(range(n), "pinocchio: drift"):
         pin.forwardKinematics(model, data, q[i], v[i], zeros)
         vel[i], acc[i] = v_views, a_views
     frame_drift, omega = _frame_drift(eng, kin, vel, acc)
@@ -470,7 +471,7 @@ def rates(eng, kin, sd, sdd):
                                         rot[:, k:], frame_drift[:, k:], omega[:, k:])
     a = cl.complete_rates(kin["jac"], act, pas, sdd, bias=drift)
     tau_tree = np.zeros((n, eng.nv))
-    for i in range(n):
+    for i in progress.iterate(range(n), "pinocchio: rnea"):
         tau_tree[i] = pin.rnea(model, data, q[i], v[i], a[i])
     kin.update(v=v, a=a, tau_tree=tau_tree, velocity_residual=np.abs(
         np.einsum("nmv,nv->nm", kin["jac"], v)).max(axis=1))
