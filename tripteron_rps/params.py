@@ -16,7 +16,10 @@ import yaml
 
 from .errors import InputError
 
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+# models/: installed, the package data `tripteron_rps/models/` of the wheel; else the checkout's
+_PACKAGE = Path(__file__).resolve().parent
+MODELS_DIR = next((d for d in (_PACKAGE / "models", _PACKAGE.parent / "models") if d.is_dir()),
+                  _PACKAGE.parent / "models")
 
 
 def _array(values, shape):

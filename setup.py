@@ -1,0 +1,12 @@
+"""The packages of the wheel: `tripteron_rps` and its subpackages, and `models/` as
+`tripteron_rps.models` (the parameter files, xacro trees, mechanism folders and generated
+models; pyproject.toml ships every file in it as package data). The rest of the metadata is in
+pyproject.toml.
+"""
+
+from setuptools import find_packages, setup
+
+setup(
+    packages=[*find_packages(include=["tripteron_rps", "tripteron_rps.*"]), "tripteron_rps.models"],
+    package_dir={"tripteron_rps.models": "models"},
+)
