@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import statistics
 import subprocess
@@ -70,6 +71,52 @@ def time_validate():
         return time.perf_counter() - start, proc.returncode
 
 
+#: engine cases timed in both environments (the Python API's, make's)
+ENV_CASES = [("tripteron", "pinocchio"), ("tripteron", "mujoco"), ("rps", "pinocchio"),
+             ("rps", "mujoco")]
+API_MAKE_RATIO = 1.2  # the API's us/sample may be at most this times make's
+#: variables that set a BLAS thread count: unset for the API run, as in a user's shell
+_BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+def engine_times(n, repeats):
+    """Median us/sample of each `ENV_CASES` engine (modified variant) in this process."""
+    return {f"{mech}/{model}": 1e6 * time_model(mech, model, "modified", n, repeats)[0] / n
+            for mech, model in ENV_CASES}
+
+
+def time_environments(n, repeats):
+    """us/sample of the engines through the Python API in a plain environment and under make.
+
+    Each in a fresh interpreter: "api" with no BLAS thread variable set (a user's shell: the
+    library limits its own solves, `tripteron_rps.blas`), "make" with ``OPENBLAS_NUM_THREADS=1``
+    as the Makefile exports.
+
+    Returns:
+        dict "api" / "make" -> dict "mechanism/model" -> us/sample.
+    """
+    out = {}
+    for name, extra in (("api", {}), ("make", {"OPENBLAS_NUM_THREADS": "1"})):
+        env = {k: v for k, v in os.environ.items() if k not in _BLAS_VARS} | extra
+        proc = subprocess.run([sys.executable, "-m", "validate.bench", "--engine-times-json",
+                               "--engine-samples", str(n), "--repeats", str(repeats)],
+                              cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+        out[name] = json.loads(proc.stdout.splitlines()[-1])
+    return out
+
+
+def environment_lines(times):
+    """Markdown table of `time_environments`, with the ratio against `API_MAKE_RATIO`."""
+    lines = ["", "Engines through the Python API (no BLAS thread variable set) and under make "
+             "(`OPENBLAS_NUM_THREADS=1`), us/sample, each in a fresh interpreter:", "",
+             "| engine | API | make | API / make | |", "| --- | --- | --- | --- | --- |"]
+    for case, make in times["make"].items():
+        api = times["api"][case]
+        mark = "ok" if api <= API_MAKE_RATIO * make else "MISS"
+        lines.append(f"| {case} | {api:.3g} | {make:.3g} | {api / make:.2f} | {mark} |")
+    return lines
+
+
 def main(argv=None):
     """Run the benchmark; write reports/bench.md."""
     p = argparse.ArgumentParser(prog="python -m validate.bench", description=__doc__)
@@ -78,7 +125,12 @@ def main(argv=None):
     p.add_argument("--engine-samples", type=int, default=1_000)
     p.add_argument("--no-validate", action="store_true", help="skip timing `make validate`")
     p.add_argument("--out", default=str(ROOT / "reports" / "bench.md"))
+    p.add_argument("--engine-times-json", action="store_true",
+                   help="only print the engines' us/sample as JSON (`time_environments`)")
     args = p.parse_args(argv)
+    if args.engine_times_json:
+        print(json.dumps(engine_times(args.engine_samples, args.repeats)))
+        return 0
     rows, rates = [], {}
     for (mech, model, variant), floor in FLOORS.items():
         n = args.analytic_samples if model == "analytic" else args.engine_samples
@@ -100,6 +152,7 @@ def main(argv=None):
         for model in ("pinocchio", "mujoco"):
             ratio = a / rates[(mech, model, "modified")]
             lines.append(f"- {mech}: analytic / {model} = {ratio:.0f}")
+    lines += environment_lines(time_environments(args.engine_samples, args.repeats))
     if not args.no_validate:
         wall, status = time_validate()
         mark = "ok" if wall <= VALIDATE_FLOOR else "MISS"

@@ -23,7 +23,10 @@ def versions():
     """Versions printed in the report header."""
     import importlib.metadata as md
 
-    out = {"tripteron-rps": md.version("tripteron-rps"), "python": platform.python_version()}
+    # Python's feature release only: the patch level does not change the numerics, and the
+    # packages are the lock's (requirements.lock), so the file changes only when the lock does
+    out = {"tripteron-rps": md.version("tripteron-rps"),
+           "python": ".".join(platform.python_version_tuple()[:2])}
     for name in ("numpy", "mujoco", "pin"):
         out[name] = md.version(name)
     return out
