@@ -90,14 +90,14 @@ def _solve(args):
     if args.state and args.model == "analytic":
         raise TripteronRpsError("--state: the analytical models give no engine tree state; "
                                 "use --model pinocchio or --model mujoco")
-    progress.enable(sys.stderr.isatty())
     params = load_params(args.params or args.mechanism)
     if params.mechanism != args.mechanism:
         raise TripteronRpsError(f"parameter file is for {params.mechanism!r}", file=args.params)
     traj = load_trajectory(args.trajectory, mechanism=args.mechanism)
-    if args.model == "analytic" or not (args.state or args.report):
-        return solve(params, traj, model=args.model, variant=args.variant)
-    sol = solve_detailed(params, traj, model=args.model, variant=args.variant)
+    with progress.bars(sys.stderr.isatty()):
+        if args.model == "analytic" or not (args.state or args.report):
+            return solve(params, traj, model=args.model, variant=args.variant)
+        sol = solve_detailed(params, traj, model=args.model, variant=args.variant)
     if args.report:
         print(f"info: {sol.report}", file=sys.stderr)
     if not args.state:

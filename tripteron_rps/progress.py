@@ -7,6 +7,7 @@ its argument unchanged: no cost in the loops.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 
 DELAY = 2.0  # [s] a loop shorter than this shows no bar
@@ -16,6 +17,17 @@ _state = {"on": False}
 def enable(on=True):
     """Turn the bars on or off (the command line: on when stderr is a terminal)."""
     _state["on"] = bool(on)
+
+
+@contextlib.contextmanager
+def bars(on=True):
+    """Context manager: bars on (or off) inside, as they were after."""
+    before = _state["on"]
+    enable(on)
+    try:
+        yield
+    finally:
+        enable(before)
 
 
 def enabled():
