@@ -8,4 +8,5 @@ either engine installed:
 * `closed_loop`: engine-independent closure residuals, Jacobians, drift, Newton, least squares.
 * `pinocchio`, `mujoco`: ``solve(params, traj, variant="modified")`` -> section-5 table.
 * `urdf_mjcf`, `mjcf`: URDF -> MjSpec and the MJCF writer.
+* `state`: the names of an engine's tree coordinates (`solve --state` columns).
 """
