@@ -79,41 +79,72 @@ API_MAKE_RATIO = 1.2  # the API's us/sample may be at most this times make's
 _BLAS_VARS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+def _worker_cpu():
+    """CPU seconds of this process's threads other than the main one (BLAS workers) [s]."""
+    total, tasks = 0, Path("/proc/self/task")
+    if not tasks.is_dir():  # not Linux: unknown
+        return float("nan")
+    for task in tasks.iterdir():
+        if int(task.name) != os.getpid():
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+            total += int(fields[11]) + int(fields[12])  # utime + stime [clock ticks]
+    return total / os.sysconf("SC_CLK_TCK")
+
+
 def engine_times(n, repeats):
-    """Median us/sample of each `ENV_CASES` engine (modified variant) in this process."""
-    return {f"{mech}/{model}": 1e6 * time_model(mech, model, "modified", n, repeats)[0] / n
-            for mech, model in ENV_CASES}
+    """Median us/sample of each `ENV_CASES` engine (modified variant) in this process.
+
+    Returns:
+        dict "mechanism/model" -> us/sample, and ``"worker_cpu"``: the CPU seconds the other
+        threads (BLAS's) spent during the timed solves.
+    """
+    before = _worker_cpu()
+    out = {f"{mech}/{model}": 1e6 * time_model(mech, model, "modified", n, repeats)[0] / n
+           for mech, model in ENV_CASES}
+    out["worker_cpu"] = _worker_cpu() - before
+    return out
 
 
-def time_environments(n, repeats):
+def time_environments(n, repeats, rounds=3):
     """us/sample of the engines through the Python API in a plain environment and under make.
 
     Each in a fresh interpreter: "api" with no BLAS thread variable set (a user's shell: the
     library limits its own solves, `tripteron_rps.blas`), "make" with ``OPENBLAS_NUM_THREADS=1``
-    as the Makefile exports.
+    as the Makefile exports. The two alternate `rounds` times and the fastest round counts, so
+    that a load from other processes in one round does not decide the comparison.
 
     Returns:
-        dict "api" / "make" -> dict "mechanism/model" -> us/sample.
+        dict "api" / "make" -> dict "mechanism/model" -> us/sample (and "worker_cpu" [s], the
+        largest of the rounds).
     """
-    out = {}
-    for name, extra in (("api", {}), ("make", {"OPENBLAS_NUM_THREADS": "1"})):
-        env = {k: v for k, v in os.environ.items() if k not in _BLAS_VARS} | extra
-        proc = subprocess.run([sys.executable, "-m", "validate.bench", "--engine-times-json",
-                               "--engine-samples", str(n), "--repeats", str(repeats)],
-                              cwd=ROOT, env=env, capture_output=True, text=True, check=True)
-        out[name] = json.loads(proc.stdout.splitlines()[-1])
+    out = {"api": {}, "make": {}}
+    for _ in range(rounds):
+        for name, extra in (("api", {}), ("make", {"OPENBLAS_NUM_THREADS": "1"})):
+            env = {k: v for k, v in os.environ.items() if k not in _BLAS_VARS} | extra
+            proc = subprocess.run([sys.executable, "-m", "validate.bench", "--engine-times-json",
+                                   "--engine-samples", str(n), "--repeats", str(repeats)],
+                                  cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+            for case, value in json.loads(proc.stdout.splitlines()[-1]).items():
+                best = max if case == "worker_cpu" else min
+                out[name][case] = best(out[name].get(case, value), value)
     return out
 
 
 def environment_lines(times):
     """Markdown table of `time_environments`, with the ratio against `API_MAKE_RATIO`."""
     lines = ["", "Engines through the Python API (no BLAS thread variable set) and under make "
-             "(`OPENBLAS_NUM_THREADS=1`), us/sample, each in a fresh interpreter:", "",
+             "(`OPENBLAS_NUM_THREADS=1`), us/sample, each in a fresh interpreter (fastest of "
+             "alternating rounds):", "",
              "| engine | API | make | API / make | |", "| --- | --- | --- | --- | --- |"]
     for case, make in times["make"].items():
+        if case == "worker_cpu":
+            continue
         api = times["api"][case]
         mark = "ok" if api <= API_MAKE_RATIO * make else "MISS"
         lines.append(f"| {case} | {api:.3g} | {make:.3g} | {api / make:.2f} | {mark} |")
+    lines += ["", f"CPU time of threads other than the main one (BLAS workers) during the "
+              f"API's solves: {times['api']['worker_cpu']:.2f} s; under make: "
+              f"{times['make']['worker_cpu']:.2f} s."]
     return lines
 
 
