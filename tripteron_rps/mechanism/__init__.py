@@ -1,0 +1,11 @@
+"""Mechanisms of the user's own (ARCHITECTURE.md section 9): a tree plus loop closures."""
+
+from .description import (
+    ClosureSpec,
+    JointSpec,
+    Mechanism,
+    load_mechanism,
+    output_columns,
+)
+
+__all__ = ["ClosureSpec", "JointSpec", "Mechanism", "load_mechanism", "output_columns"]

@@ -1,0 +1,441 @@
+"""A mechanism folder (ARCHITECTURE.md section 9) read into one frozen `Mechanism`.
+
+The folder holds ``robot.yaml`` (the closures, actuated joints and this project's optional
+keys) and the tree (``robot.urdf`` or a ``.urdf.xacro`` expanded with ``xacro_args``). Every
+name the yaml uses is checked against the tree; every problem is an `InputError` naming the
+file, the key and the name at fault. Visual and collision geometry is never read, so absent
+mesh files are not an error. The URDF root link is welded to the world, whatever its name.
+"""
+
+from __future__ import annotations
+
+import math
+import xml.etree.ElementTree as ET
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+import yaml
+from scipy.spatial.transform import Rotation
+
+from ..errors import InputError
+
+#: The catalogue: ``models/<name>/robot.yaml``.
+MODELS_DIR = Path(__file__).resolve().parent.parent.parent / "models"
+
+#: Closure kinds (section 9): frames C_A, C_B with ``3d`` origins coincide, ``6d`` frames
+#: coincide, ``revolute`` origins coincide and z axes aligned, ``universal`` origins coincide
+#: and x_A normal to y_B.
+KINDS = ("3d", "6d", "revolute", "universal")
+#: Tree joint types that move (one coordinate each); ``fixed`` joints are merged into bodies.
+MOVING_TYPES = ("revolute", "continuous", "prismatic")
+#: The wrench components of every joint, loop and lock column group (section 9).
+WRENCH = ("fx", "fy", "fz", "mx", "my", "mz")
+
+_COLLECTION_KEYS = ("closed_loop", "type", "name_mot")
+_PROJECT_KEYS = ("name", "description", "urdf", "xacro_args", "gravity",
+                 "initial_configuration", "locked_joints", "analytic")
+
+
+def _frozen(array):
+    array = np.array(array, dtype=float)
+    array.setflags(write=False)
+    return array
+
+
+@dataclass(frozen=True)
+class JointSpec:
+    """A moving joint of the tree (one coordinate).
+
+    Attributes:
+        name: URDF joint name.
+        type: ``"revolute"``, ``"continuous"`` or ``"prismatic"``.
+        parent: Parent link name.
+        child: Child link name.
+        axis: Unit joint axis in the joint frame, shape (3,).
+        origin: Pose of the joint frame in the parent link's frame, (4, 4) [m].
+    """
+
+    name: str
+    type: str
+    parent: str
+    child: str
+    axis: np.ndarray
+    origin: np.ndarray
+
+
+@dataclass(frozen=True)
+class ClosureSpec:
+    """A loop closure between frame C_A and frame C_B (A first-named in the yaml).
+
+    Attributes:
+        index: 1-based position in the yaml (column prefix ``loop<index>_``).
+        kind: ``"3d"``, ``"6d"``, ``"revolute"`` or ``"universal"``.
+        frame_a: The yaml name of C_A (a URDF link, or a joint: its child link's frame).
+        frame_b: The yaml name of C_B.
+        link_a: The body that carries C_A: the root link or the child link of a moving joint
+            (links attached by fixed joints are part of their parent's body, as in both
+            engines).
+        link_b: The body that carries C_B.
+        placement_a: Pose of C_A in link_a's frame, (4, 4) [m] (identity when C_A is the
+            body's own frame); read-only.
+        placement_b: Pose of C_B in link_b's frame, (4, 4) [m]; read-only.
+    """
+
+    index: int
+    kind: str
+    frame_a: str
+    frame_b: str
+    link_a: str
+    link_b: str
+    placement_a: np.ndarray
+    placement_b: np.ndarray
+
+
+@dataclass(frozen=True)
+class Mechanism:
+    """A mechanism of section 9: a tree, its closures, actuators and locks.
+
+    Attributes:
+        name: The yaml ``name``, default the folder's name.
+        folder: Absolute path of the folder.
+        description: Free text (yaml ``description``), default empty.
+        urdf_path: The tree file as given (``robot.urdf`` or a ``.urdf.xacro``).
+        urdf_text: The URDF XML (xacro expanded with ``xacro_args``).
+        closures: The closures in yaml order.
+        actuated: ``name_mot``: actuated joints, in trajectory-column order.
+        locked: ``locked_joints``: passive joints held at their initial value.
+        gravity: Gravity in the root link's (= world) frame, shape (3,) [m/s^2].
+        initial_configuration: Joint name -> assembly guess [rad or m]; other joints 0.
+        analytic: ``"module:function"`` of the researcher's own model, or None.
+        joints: The moving joints of the tree, in URDF order.
+        root_link: The URDF root link (welded to the world).
+        yaml_path: The description file, for error messages.
+    """
+
+    name: str
+    folder: Path
+    description: str
+    urdf_path: Path
+    urdf_text: str
+    closures: tuple[ClosureSpec, ...]
+    actuated: tuple[str, ...]
+    locked: tuple[str, ...]
+    gravity: np.ndarray
+    initial_configuration: Mapping[str, float]
+    analytic: str | None
+    joints: tuple[JointSpec, ...]
+    root_link: str
+    yaml_path: Path
+
+    @property
+    def joint_names(self):
+        """Names of the moving tree joints, URDF order."""
+        return tuple(j.name for j in self.joints)
+
+    def joint(self, name):
+        """The `JointSpec` called `name`."""
+        return self.joints[self.joint_names.index(name)]
+
+
+def output_columns(mech):
+    """The output columns of section 9, in order.
+
+    ``t``, the actuated positions, ``act_<j>``, ``<joint>_{fx..mz}`` for every moving tree
+    joint (URDF order), ``loop<k>_{fx..mz}``, ``lock_<j>``.
+    """
+    cols = ["t", *mech.actuated, *(f"act_{j}" for j in mech.actuated)]
+    cols += [f"{j.name}_{c}" for j in mech.joints for c in WRENCH]
+    cols += [f"loop{c.index}_{w}" for c in mech.closures for w in WRENCH]
+    cols += [f"lock_{j}" for j in mech.locked]
+    return cols
+
+
+def read_yaml(path):
+    """Read a yaml mapping safely; returns ``(data, line_of_key)`` (1-based top-level lines).
+
+    The one place this module reads a yaml file (a hardened reader can replace it).
+    """
+    try:
+        text = Path(path).read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError("file not found", file=path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read: {exc}", file=path) from None
+    try:
+        data = yaml.safe_load(text)
+        node = yaml.compose(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        raise InputError(f"malformed yaml: {getattr(exc, 'problem', exc)}", file=path,
+                         line=None if mark is None else mark.line + 1) from None
+    if not isinstance(data, dict):
+        raise InputError("must be a yaml mapping (closed_loop, type, name_mot, ...)", file=path)
+    lines = {}
+    if isinstance(node, yaml.MappingNode):
+        lines = {k.value: k.start_mark.line + 1 for k, _ in node.value
+                 if isinstance(k, yaml.ScalarNode)}
+    return data, lines
+
+
+def _transform(origin_element):
+    """The (4, 4) pose of a URDF ``<origin xyz rpy>`` element (None: identity)."""
+    pose = np.eye(4)
+    if origin_element is None:
+        return pose
+    xyz = [float(v) for v in origin_element.get("xyz", "0 0 0").split()]
+    rpy = [float(v) for v in origin_element.get("rpy", "0 0 0").split()]
+    if len(xyz) != 3 or len(rpy) != 3:
+        raise ValueError("origin xyz and rpy need 3 numbers each")
+    pose[:3, :3] = Rotation.from_euler("xyz", rpy).as_matrix()  # URDF: R = Rz(y) Ry(p) Rx(r)
+    pose[:3, 3] = xyz
+    return pose
+
+
+class _Tree:
+    """Links and joints of a URDF text (no geometry read)."""
+
+    def __init__(self, text, file):
+        try:
+            root = ET.fromstring(text)
+        except ET.ParseError as exc:
+            raise InputError(f"malformed URDF: {exc}", file=file) from None
+        if root.tag != "robot":
+            raise InputError("not a URDF: the root element is not <robot>", file=file)
+        self.links = [e.get("name") for e in root.findall("link")]
+        self.parent_joint = {}
+        self.joint_child = {}
+        self.moving = []
+        for e in root.findall("joint"):
+            name, kind = e.get("name"), e.get("type")
+            parent, child = e.find("parent"), e.find("child")
+            if parent is None or child is None:
+                raise InputError(f"URDF joint '{name}' needs <parent> and <child>", file=file)
+            parent, child = parent.get("link"), child.get("link")
+            for link in (parent, child):
+                if link not in self.links:
+                    raise InputError(f"URDF joint '{name}' names unknown link '{link}'",
+                                     file=file)
+            if child in self.parent_joint:
+                raise InputError(f"URDF link '{child}' has two parent joints", file=file)
+            if e.find("mimic") is not None:
+                raise InputError(f"URDF joint '{name}': mimic joints are not supported "
+                                 "(write the coupling as a closure)", file=file)
+            try:
+                origin = _transform(e.find("origin"))
+                axis_e = e.find("axis")
+                axis = np.array([float(v) for v in (axis_e.get("xyz", "1 0 0") if axis_e
+                                                    is not None else "1 0 0").split()])
+            except ValueError as exc:
+                raise InputError(f"URDF joint '{name}': {exc}", file=file) from None
+            self.parent_joint[child] = (name, kind, parent, origin)
+            self.joint_child[name] = child
+            if kind in MOVING_TYPES:
+                norm = np.linalg.norm(axis) if axis.shape == (3,) else 0.0
+                if not norm > 0.0:
+                    raise InputError(f"URDF joint '{name}' has no axis", file=file)
+                self.moving.append(JointSpec(name, kind, parent, child, _frozen(axis / norm),
+                                             _frozen(origin)))
+            elif kind != "fixed":
+                raise InputError(f"URDF joint '{name}' has type '{kind}': only revolute, "
+                                 "continuous, prismatic and fixed joints are supported (the "
+                                 "base is welded to the world)", file=file)
+        roots = [link for link in self.links if link not in self.parent_joint]
+        if len(roots) != 1:
+            raise InputError(f"the URDF must be one tree with one root link, found roots "
+                             f"{roots}", file=file)
+        self.root = roots[0]
+
+    def body_of(self, frame):
+        """(body link, (4, 4) pose of `frame` in it) for a link or joint name, else None."""
+        link = self.joint_child.get(frame, frame if frame in self.links else None)
+        if link is None:
+            return None
+        pose = np.eye(4)
+        while link in self.parent_joint and self.parent_joint[link][1] == "fixed":
+            _, _, parent, origin = self.parent_joint[link]
+            pose = origin @ pose
+            link = parent
+        return link, pose
+
+
+def _names(value, key, path, line):
+    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
+        raise InputError(f"'{key}' must be a list of names", file=path, line=line)
+    if len(set(value)) != len(value):
+        raise InputError(f"'{key}' names a joint twice", file=path, line=line)
+    return tuple(value)
+
+
+def _urdf_text(folder, data, path, lines):
+    urdf = data.get("urdf", "robot.urdf")
+    if not isinstance(urdf, str):
+        raise InputError("'urdf' must be a file name", file=path, line=lines.get("urdf"))
+    urdf_path = folder / urdf
+    args = data.get("xacro_args", {}) or {}
+    if not isinstance(args, dict):
+        raise InputError("'xacro_args' must be a mapping", file=path, line=lines.get("xacro_args"))
+    if not urdf_path.is_file():
+        raise InputError(f"tree file '{urdf}' not found", file=path, line=lines.get("urdf"))
+    if urdf_path.name.endswith(".xacro"):
+        import xacro  # only for xacro trees
+
+        try:
+            doc = xacro.process_file(str(urdf_path),
+                                     mappings={str(k): str(v) for k, v in args.items()})
+        except Exception as exc:  # xacro raises bare Exceptions / XacroException
+            raise InputError(f"xacro failed: {exc}", file=urdf_path) from None
+        return urdf_path, doc.toprettyxml(indent="  ")
+    if args:
+        raise InputError("'xacro_args' given but the tree is not a .xacro file", file=path,
+                         line=lines.get("xacro_args"))
+    try:
+        return urdf_path, urdf_path.read_text(encoding="utf-8-sig")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"cannot read: {exc}", file=urdf_path) from None
+
+
+def _resolve_folder(path_or_name, relative_to):
+    text = str(path_or_name)
+    is_name = "/" not in text and "\\" not in text and not text.startswith(".")
+    if is_name and (MODELS_DIR / text / "robot.yaml").is_file():
+        return MODELS_DIR / text
+    folder = Path(text)
+    if not folder.is_absolute():
+        folder = (Path(relative_to) if relative_to is not None else Path.cwd()) / folder
+    folder = folder.resolve()
+    if folder.is_file() and folder.name == "robot.yaml":
+        folder = folder.parent
+    if not (folder / "robot.yaml").is_file():
+        known = sorted(p.parent.name for p in MODELS_DIR.glob("*/robot.yaml"))
+        raise InputError(f"no mechanism '{text}': neither a folder with robot.yaml nor a "
+                         f"catalogue name ({', '.join(known)})", file=folder)
+    return folder
+
+
+def _float(value, what, path, line):
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        x = math.nan
+    if isinstance(value, bool) or not math.isfinite(x):
+        raise InputError(f"{what} must be a finite number, got {value!r}", file=path, line=line)
+    return x
+
+
+def load_mechanism(path_or_name, *, relative_to=None):
+    """Load a mechanism folder (section 9) into a frozen `Mechanism`.
+
+    Args:
+        path_or_name: A catalogue name (``models/<name>/robot.yaml``) or a folder path (or
+            its ``robot.yaml``).
+        relative_to: Folder a relative path is relative to (default: the current directory).
+
+    Returns:
+        Mechanism.
+
+    Raises:
+        InputError: naming the file, the key and the name at fault: unknown keys, unknown
+            frames or joints, bad kinds, lengths that disagree, a malformed tree.
+    """
+    folder = _resolve_folder(path_or_name, relative_to)
+    path = folder / "robot.yaml"
+    data, lines = read_yaml(path)
+    for key in data:
+        if key not in _COLLECTION_KEYS + _PROJECT_KEYS:
+            raise InputError(f"unknown key '{key}' (known: "
+                             f"{', '.join(_COLLECTION_KEYS + _PROJECT_KEYS)})",
+                             file=path, line=lines.get(key))
+    urdf_path, urdf_text = _urdf_text(folder, data, path, lines)
+    tree = _Tree(urdf_text, urdf_path)
+    moving = {j.name: j for j in tree.moving}
+
+    def joint_list(key):
+        names = _names(data.get(key, []) or [], key, path, lines.get(key))
+        for n in names:
+            if n not in moving:
+                what = "a fixed joint" if n in tree.joint_child else "not a joint of the tree"
+                raise InputError(f"'{key}': '{n}' is {what} (moving joints: "
+                                 f"{', '.join(moving)})", file=path, line=lines.get(key))
+        return names
+
+    if "name_mot" not in data:
+        raise InputError("missing key 'name_mot' (the actuated joints)", file=path)
+    actuated = joint_list("name_mot")
+    if not actuated:
+        raise InputError("'name_mot' is empty: name the actuated joints", file=path,
+                         line=lines.get("name_mot"))
+    locked = joint_list("locked_joints")
+    both = sorted(set(actuated) & set(locked))
+    if both:
+        raise InputError(f"'locked_joints': {both[0]} is actuated (in name_mot)", file=path,
+                         line=lines.get("locked_joints"))
+    closures = _closures(data, tree, path, lines)
+
+    ic = data.get("initial_configuration", {}) or {}
+    if not isinstance(ic, dict):
+        raise InputError("'initial_configuration' must map joint names to values", file=path,
+                         line=lines.get("initial_configuration"))
+    init = {}
+    for key, value in ic.items():
+        if key not in moving:
+            raise InputError(f"'initial_configuration': '{key}' is not a moving joint of the "
+                             "tree", file=path, line=lines.get("initial_configuration"))
+        init[key] = _float(value, f"initial_configuration '{key}'", path,
+                           lines.get("initial_configuration"))
+    gravity = data.get("gravity", [0.0, 0.0, -9.81])
+    if not isinstance(gravity, list | tuple) or len(gravity) != 3:
+        raise InputError("'gravity' must be 3 numbers [m/s^2]", file=path,
+                         line=lines.get("gravity"))
+    gravity = [_float(g, "'gravity'", path, lines.get("gravity")) for g in gravity]
+    name = data.get("name", folder.name)
+    description = data.get("description", "")
+    analytic = data.get("analytic")
+    for key, value in (("name", name), ("description", description)):
+        if not isinstance(value, str):
+            raise InputError(f"'{key}' must be a string", file=path, line=lines.get(key))
+    if analytic is not None and (not isinstance(analytic, str) or analytic.count(":") != 1):
+        raise InputError("'analytic' must be 'module:function'", file=path,
+                         line=lines.get("analytic"))
+    return Mechanism(name=name, folder=folder, description=description, urdf_path=urdf_path,
+                     urdf_text=urdf_text, closures=closures, actuated=actuated, locked=locked,
+                     gravity=_frozen(gravity), initial_configuration=MappingProxyType(init),
+                     analytic=analytic, joints=tuple(tree.moving), root_link=tree.root,
+                     yaml_path=path)
+
+
+def _closures(data, tree, path, lines):
+    pairs = data.get("closed_loop", []) or []
+    line = lines.get("closed_loop")
+    if not isinstance(pairs, list | tuple):
+        raise InputError("'closed_loop' must be a list of [frame_A, frame_B] pairs", file=path,
+                         line=line)
+    kinds = data.get("type", ["6d"] * len(pairs))
+    if not isinstance(kinds, list | tuple) or len(kinds) != len(pairs):
+        raise InputError(f"'type' must list one kind per closure ({len(pairs)} in "
+                         f"closed_loop)", file=path, line=lines.get("type"))
+    out = []
+    for k, (pair, kind) in enumerate(zip(pairs, kinds, strict=True), start=1):
+        if kind not in KINDS:
+            raise InputError(f"'type': closure {k} has kind {kind!r} (kinds: "
+                             f"{', '.join(KINDS)})", file=path, line=lines.get("type"))
+        if (not isinstance(pair, list | tuple) or len(pair) != 2
+                or not all(isinstance(f, str) for f in pair)):
+            raise InputError(f"'closed_loop': closure {k} must be a pair [frame_A, frame_B]",
+                             file=path, line=line)
+        bodies = []
+        for frame in pair:
+            body = tree.body_of(frame)
+            if body is None:
+                raise InputError(f"'closed_loop': closure {k} names frame '{frame}', which is "
+                                 "neither a link nor a joint of the tree", file=path, line=line)
+            bodies.append(body)
+        (link_a, pose_a), (link_b, pose_b) = bodies
+        if link_a == link_b:
+            raise InputError(f"'closed_loop': closure {k} joins '{pair[0]}' and '{pair[1]}', "
+                             f"both on body '{link_a}'", file=path, line=line)
+        out.append(ClosureSpec(k, kind, pair[0], pair[1], link_a, link_b, _frozen(pose_a),
+                               _frozen(pose_b)))
+    return tuple(out)
