@@ -153,6 +153,18 @@ def output_columns(mech):
     return cols
 
 
+def effective_gravity(mech, magnitude=None):
+    """Gravity vector [m/s^2]: the mechanism's, scaled to a trajectory's `magnitude` if set.
+
+    A zero mechanism gravity with a magnitude given points along -z of the root link.
+    """
+    g = np.array(mech.gravity, dtype=float)
+    if magnitude is None:
+        return g
+    norm = np.linalg.norm(g)
+    return g * (magnitude / norm) if norm > 0 else np.array([0.0, 0.0, -float(magnitude)])
+
+
 def read_yaml(path):
     """Read a yaml mapping safely; returns ``(data, line_of_key)`` (1-based top-level lines).
 
