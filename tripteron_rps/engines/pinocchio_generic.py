@@ -229,12 +229,16 @@ def _q_of(pm, q_act, q_prev=None):
     return q
 
 
-def solve(mech, traj):
-    """Section-9 output table of one trajectory, shape (N, len(output_columns(mech)))."""
+def solve_states(mech, traj):
+    """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, n)).
+
+    q, qd, qdd are in Pinocchio coordinate order (`PinocchioMechanism.idx`).
+    """
     pm = PinocchioMechanism(mech, effective_gravity(mech, traj.gravity))
     order = [pm.idx[j.name] for j in mech.joints]
     n_loop = sum(pm.rows)
     out = np.empty((len(traj.t), len(output_columns(mech))))
+    states = np.empty((3, len(traj.t), pm.model.nv))
     q = qd = qdd = None
     for i, t in enumerate(traj.t):
         if q is None:
@@ -248,7 +252,13 @@ def solve(mech, traj):
         qd, qdd, sol, wrenches, loops, _ = pm.sample(q, traj.qd[i], traj.qdd[i], t=t)
         out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches[order].ravel(),
                                  loops.ravel(), sol.lam[n_loop:]])
-    return out
+        states[:, i] = q, qd, qdd
+    return out, *states
+
+
+def solve(mech, traj):
+    """Section-9 output table of one trajectory, shape (N, len(output_columns(mech)))."""
+    return solve_states(mech, traj)[0]
 
 
 def indeterminate_columns(mech):
