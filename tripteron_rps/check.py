@@ -1,0 +1,102 @@
+"""`tripteron-rps check MECHANISM`: what the engines see in a section-9 mechanism folder.
+
+The report (stdout) lists the joints, the closures with their residuals at the assembled
+pose, constraint rows and rank, mobility, actuated and idle directions, suggested locks, the
+condition number of [S J^T] and the assembled configuration as a yaml snippet. Problems are
+`error:` lines (stderr) naming the closures, joints, frames or keys at fault.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from . import closed_loop as cl
+from .errors import TripteronRpsError
+from .mechanism import structure
+from .mechanism.description import load_mechanism
+
+
+def _fmt(x):
+    return f"{x:.3g}"
+
+
+def check(path_or_name, out, err):
+    """Write the report of one mechanism folder; returns the exit status (0 usable, 2 not).
+
+    Args:
+        path_or_name: Catalogue name or folder path.
+        out: Stream of the report lines.
+        err: Stream of the ``error:`` lines.
+    """
+    from .engines.pinocchio_generic import NEWTON_TOL, PinocchioMechanism
+
+    try:
+        mech = load_mechanism(path_or_name)
+        pm = PinocchioMechanism(mech)
+    except TripteronRpsError as exc:
+        print(f"error: {exc}", file=err)
+        return 2
+    errors = []
+    p = lambda line="": print(line, file=out)  # noqa: E731
+    p(f"mechanism {mech.name}: {mech.folder}")
+    if mech.description:
+        p(f"  {mech.description}")
+    p(f"tree {mech.urdf_path.name}: root link {mech.root_link} (welded to the world), "
+      f"{len(mech.joints)} moving joints")
+    for j in mech.joints:
+        role = ("actuated" if j.name in mech.actuated else
+                "locked" if j.name in mech.locked else "passive")
+        p(f"  {j.name:32s} {j.type:10s} {j.parent} -> {j.child}  ({role})")
+    result = cl.newton(pm.constraints, pm.q_init, pm.free, tol=NEWTON_TOL)
+    p(f"closures ({len(mech.closures)}), residual at the assembled pose "
+      f"(Newton from initial_configuration, {result.iterations} steps):")
+    k = 0
+    for c, n in zip(mech.closures, pm.rows, strict=True):
+        pos = float(np.abs(result.res[k:k + 3]).max())
+        ang = float(np.abs(result.res[k + 3:k + n]).max()) if n > 3 else 0.0
+        k += n
+        ok = max(pos, ang) <= NEWTON_TOL
+        p(f"  loop{c.index} {c.kind:9s} {c.frame_a} ({c.link_a}) -> {c.frame_b} ({c.link_b}): "
+          f"|c| = {_fmt(pos)} m, {_fmt(ang)} rad{'' if ok else '  NOT CLOSED'}")
+        if not ok:
+            errors.append(f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) cannot be "
+                          f"closed from initial_configuration: residual {_fmt(pos)} m, "
+                          f"{_fmt(ang)} rad (check the frames and the closure kind, or give a "
+                          "better initial_configuration)")
+    lock_res = result.res[k:]
+    if lock_res.size and np.abs(lock_res).max() > NEWTON_TOL:
+        errors.append(f"the locks cannot be held: residual {_fmt(np.abs(lock_res).max())}")
+    if errors:  # the structure of an unassembled pose means nothing
+        for e in errors:
+            print(f"error: {mech.yaml_path}: {e}", file=err)
+        p("not usable: the loops do not close")
+        return 2
+    st = structure.structure(pm, result.q)
+    n_loop = sum(pm.rows)
+    p(f"constraint rows: {st.rows} ({n_loop} closure, {len(mech.locked)} lock), rank {st.rank}"
+      + (f" ({st.rows - st.rank} redundant: loop wrenches not unique)"
+         if st.rank < st.rows else ""))
+    p(f"mobility: {st.mobility} ({len(mech.actuated)} actuated: {', '.join(mech.actuated)}; "
+      f"{len(st.idle)} idle)")
+    for i, joints in enumerate(st.idle, start=1):
+        p(f"  idle direction {i}: moves {', '.join(joints)}")
+        errors.append(f"idle direction {i} (a motion with every actuator locked) moves "
+                      f"{', '.join(joints)}: lock one of them")
+    if st.locks:
+        p(f"suggested locks: locked_joints: [{', '.join(list(mech.locked) + st.locks)}]")
+        errors.append(f"unresolved idle directions: add locked_joints: "
+                      f"[{', '.join(list(mech.locked) + st.locks)}]")
+    if st.dependent:
+        errors.append(f"dependent actuators: the forces of {', '.join(mech.actuated)} are not "
+                      "unique (an actuator moves no independent direction)")
+    p(f"cond [S J^T] = {_fmt(st.cond)}; passive block s_min/s_max = {_fmt(st.measure)}")
+    p("assembled configuration (yaml, for initial_configuration):")
+    p("initial_configuration:")
+    for j in mech.joints:
+        v = float(result.q[pm.idx[j.name]])
+        if abs(v) > 1e-15:
+            p(f"  {j.name}: {v:.15g}")
+    for e in errors:
+        print(f"error: {mech.yaml_path}: {e}", file=err)
+    p("usable" if not errors else f"not usable: {len(errors)} error(s)")
+    return 2 if errors else 0
