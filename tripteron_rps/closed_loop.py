@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
@@ -82,6 +81,22 @@ def _jlog_inv(r):
                                   (2.0 * th * math.sin(th))) * (k @ k)
 
 
+def log3(rot):
+    """Rotation vector r of a rotation matrix (|r| in [0, pi], exp([r]x) = rot)."""
+    v = 0.5 * np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    s = math.sqrt(v @ v)
+    c = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
+    angle = math.atan2(s, c)
+    if c > -0.99:  # away from the half turn: r = angle v / sin(angle) (-> v at angle -> 0)
+        return v * (angle / s if s > 1e-300 else 1.0)
+    b = 0.5 * (rot + rot.T) - c * np.eye(3)  # = (1 - c) a a^T for the unit axis a
+    i = int(np.argmax(np.diag(b)))
+    axis = b[:, i] / math.sqrt(b[i, i] * (1.0 - c))
+    if axis @ v < 0:
+        axis = -axis
+    return angle * axis
+
+
 def _z_to_w(w):
     """Rotation vector (x, y components) of the shortest rotation taking e_z to unit w."""
     axis = np.array([-w[1], w[0]])  # (e_z x w)_{x,y}
@@ -101,7 +116,7 @@ def closure_rows(kind, fa, fb):
     c = [fb.pos - fa.pos]
     rows = [dj[:3]]
     if kind == "6d":
-        r = Rotation.from_matrix(fa.rot.T @ fb.rot).as_rotvec()
+        r = log3(fa.rot.T @ fb.rot)
         c.append(fa.rot @ r)
         rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:])  # d/dt R_A log(.) at c = 0
     elif kind == "revolute":
