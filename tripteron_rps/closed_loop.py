@@ -102,6 +102,8 @@ def _z_to_w(w):
     axis = np.array([-w[1], w[0]])  # (e_z x w)_{x,y}
     s = math.hypot(axis[0], axis[1])
     angle = math.atan2(s, w[2])
+    if s < 1e-12 and w[2] < 0.0:  # w = -e_z: a half turn about any normal axis (x here)
+        return np.array([angle, 0.0])
     return axis * (angle / s if s > 1e-12 else 1.0)
 
 
@@ -117,8 +119,9 @@ def closure_rows(kind, fa, fb):
     rows = [dj[:3]]
     if kind == "6d":
         r = log3(fa.rot.T @ fb.rot)
-        c.append(fa.rot @ r)
-        rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:])  # d/dt R_A log(.) at c = 0
+        c_ang = fa.rot @ r
+        c.append(c_ang)  # d/dt (R_A r) = omega_A x R_A r + R_A Jr^-1(r) R_B^T (om_B - om_A)
+        rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:] - _skew(c_ang) @ fa.jac[3:])
     elif kind == "revolute":
         c.append(_z_to_w(fa.rot.T @ fb.rot[:, 2]))
         rows.append(fa.rot[:, :2].T @ dj[3:])
@@ -129,7 +132,11 @@ def closure_rows(kind, fa, fb):
 
 
 def closure_drift(kind, fa, fb, qd):
-    """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`)."""
+    """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`).
+
+    The velocity rows are the table's (``6d``: V_B - V_A, which equals `closure_rows`' exact
+    Jacobian where the closure holds).
+    """
     d = [fb.acc[:3] - fa.acc[:3]]
     dw = fb.acc[3:] - fa.acc[3:]  # alpha_B - alpha_A at qdd = 0
     om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd

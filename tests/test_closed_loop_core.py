@@ -1,0 +1,111 @@
+"""The engine-independent closed-loop core: closure rows, drift, minimum-norm solves.
+
+Frames move along a one-parameter path s: R(s) = exp(s [w]) R0, p(s) = p0 + s v, so the frame
+Jacobian (one coordinate) is [v; w] and the classical acceleration at qdd = 0 is zero. Rows
+are checked against central differences of the residual (step 1e-6: error ~1e-12 from
+truncation, ~1e-10 from round-off, hence 1e-8).
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from tripteron_rps import closed_loop as cl
+
+
+def _frame(r0, p0, w, v, s):
+    rot = Rotation.from_rotvec(s * np.asarray(w)).as_matrix() @ r0
+    return cl.Frame(rot, np.asarray(p0) + s * np.asarray(v),
+                    np.concatenate([v, w])[:, None], np.zeros(6))
+
+
+def _path(kind, rng):
+    r_a = Rotation.random(random_state=rng).as_matrix()
+    rel = {"6d": np.eye(3), "3d": Rotation.random(random_state=rng).as_matrix(),
+           "revolute": Rotation.from_rotvec([0, 0, 0.7]).as_matrix(),
+           "universal": Rotation.from_euler("XY", [0.4, -0.3]).as_matrix()}[kind]
+    p = rng.normal(size=3)
+    wa, wb, va, vb = rng.normal(size=(4, 3))
+    return (lambda s: _frame(r_a, p, wa, va, s)), (lambda s: _frame(r_a @ rel, p, wb, vb, s))
+
+
+@pytest.mark.parametrize("kind", ["3d", "6d", "revolute", "universal"])
+def test_rows_are_the_residual_derivative_and_drift_the_rows_derivative(kind):
+    rng = np.random.default_rng(3)
+    fa, fb = _path(kind, rng)
+    c0, jac = cl.closure_rows(kind, fa(0.0), fb(0.0))
+    assert np.abs(c0).max() < 1e-15  # the path starts closed
+    h = 1e-6
+    dc = (cl.closure_rows(kind, fa(h), fb(h))[0] - cl.closure_rows(kind, fa(-h), fb(-h))[0])
+    assert np.allclose(dc / (2 * h), jac[:, 0], atol=1e-8)
+    def rows(s):  # the velocity rows (6d: V_B - V_A, its exact Jacobian where closed)
+        a, b = fa(s), fb(s)
+        return b.jac - a.jac if kind == "6d" else cl.closure_rows(kind, a, b)[1]
+    djac = rows(h) - rows(-h)
+    drift = cl.closure_drift(kind, fa(0.0), fb(0.0), np.ones(1))
+    assert np.allclose(djac[:, 0] / (2 * h), drift, atol=1e-8)
+
+
+def test_weld_rows_are_exact_away_from_closure():
+    """6d: J = d c / d q also at an open pose (log-map Jacobian), where Newton starts."""
+    rng = np.random.default_rng(4)
+    fa, fb = _path("6d", rng)
+    s, h = 0.8, 1e-6
+    _, jac = cl.closure_rows("6d", fa(s), fb(s))
+    dc = cl.closure_rows("6d", fa(s + h), fb(s + h))[0] - cl.closure_rows("6d", fa(s - h),
+                                                                          fb(s - h))[0]
+    assert np.allclose(dc / (2 * h), jac[:, 0], atol=1e-8)
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_weld_half_turn_flip_is_not_closed(axis):
+    """The dot products y_A.z_B, z_A.x_B, x_A.y_B vanish at a half turn; the log map does not."""
+    flip = np.diag(np.where(np.arange(3) == axis, 1.0, -1.0))  # half turn about the axis
+    fa = cl.Frame(np.eye(3), np.zeros(3), np.zeros((6, 1)))
+    fb = cl.Frame(flip, np.zeros(3), np.zeros((6, 1)))
+    assert flip[1, 2] == flip[2, 0] == flip[0, 1] == 0.0  # the old residual would be zero
+    c, _ = cl.closure_rows("6d", fa, fb)
+    assert np.linalg.norm(c[3:]) == pytest.approx(np.pi, rel=1e-12)
+
+
+def test_revolute_flipped_axis_is_not_closed():
+    fa = cl.Frame(np.eye(3), np.zeros(3), np.zeros((6, 1)))
+    fb = cl.Frame(np.diag([1.0, -1.0, -1.0]), np.zeros(3), np.zeros((6, 1)))
+    c, _ = cl.closure_rows("revolute", fa, fb)
+    assert np.linalg.norm(c[3:]) == pytest.approx(np.pi, rel=1e-12)
+
+
+def test_log3_inverts_exp_up_to_the_half_turn():
+    rng = np.random.default_rng(5)
+    for angle in [0.0, 1e-9, 0.3, 3.0, np.pi - 1e-7, np.pi]:
+        r = rng.normal(size=3)
+        r *= angle / np.linalg.norm(r)
+        rot = Rotation.from_rotvec(r).as_matrix()
+        back = Rotation.from_rotvec(cl.log3(rot)).as_matrix()
+        assert np.abs(back - rot).max() < 1e-14
+
+
+def test_solve_forces_gates():
+    """Redundant consistent rows are legal; an inconsistent system and dependent actuators
+    are errors, never a silent least-squares answer."""
+    sel = np.array([[1.0], [0.0]])
+    jac = np.array([[0.0, 1.0], [0.0, 2.0]])  # two rows on the same coordinate: redundant
+    sol = cl.solve_forces(sel, jac, np.array([3.0, 4.0]))
+    assert sol.tau == pytest.approx([3.0]) and sol.null_lam.shape == (2, 1)
+    assert np.allclose(jac.T @ sol.lam, [0.0, 4.0], atol=1e-14)
+    with pytest.raises(cl.ClosedLoopError, match="no solution"):
+        cl.solve_forces(sel, np.array([[0.0, 0.0]]), np.array([0.0, 1.0]))
+    with pytest.raises(cl.ClosedLoopError, match="not unique"):
+        cl.solve_forces(np.array([[1.0, 1.0], [0.0, 0.0]]), np.array([[0.0, 1.0]]),
+                        np.array([1.0, 1.0]))
+
+
+def test_newton_with_redundant_rows_and_idle_directions():
+    """Minimum-norm Newton closes redundant rows; the idle direction is found and named."""
+    def evaluate(q):  # q2 = q1^2 twice (redundant), q3 free (idle)
+        c = np.array([q[1] - q[0] ** 2, 2 * (q[1] - q[0] ** 2)])
+        return c, np.array([[-2 * q[0], 1.0, 0.0], [-4 * q[0], 2.0, 0.0]])
+    res = cl.newton(evaluate, np.array([0.5, 0.0, 0.0]), np.array([1, 2]))
+    assert res.residual_max <= 1e-12 and res.q[1] == pytest.approx(0.25)
+    null = cl.idle_directions(res.jac[:, [1, 2]])
+    assert cl.moving_joints(null[:, 0], ["q2", "q3"]) == ["q3"]
