@@ -191,18 +191,35 @@ class MinNorm:
 
     @property
     def consistent(self):
-        """True when A x = b holds to round-off (redundant rows that agree)."""
-        return self.residual <= CONSISTENCY_RTOL * self.scale or self.scale == 0.0
+        """True when A x = b holds to round-off (redundant rows that agree), every sample."""
+        return bool(np.all(self.residual <= CONSISTENCY_RTOL * self.scale))
 
 
-def min_norm(a, b):
-    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual."""
+def min_norm(a, b, rtol=RANK_RTOL):
+    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual.
+
+    `a` (m, n) and `b` (m,), or a batch: `a` (N, m, n), `b` (N, m); a batch must have one
+    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays).
+
+    Raises:
+        ClosedLoopError: the rank changes within a batch.
+    """
+    batch = a.ndim == 3
+    a, b = (a, b) if batch else (a[None], b[None])
     u, s, vt = np.linalg.svd(a)
-    rank = int(np.sum(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
-    x = vt[:rank].T @ ((u[:, :rank].T @ b) / s[:rank])
-    residual = float(np.linalg.norm(a @ x - b))
-    scale = max(float(np.linalg.norm(b)), (s[0] if s.size else 0.0) * float(np.linalg.norm(x)))
-    return MinNorm(x, rank, s, vt[rank:].T, residual, scale)
+    ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
+    if np.any(ranks != ranks[0]):
+        raise ClosedLoopError(f"the rank changes along the samples: {sorted(set(ranks))}")
+    rank = int(ranks[0])
+    coef = np.einsum("nir,ni->nr", u[:, :, :rank], b) / s[:, :rank]
+    x = np.einsum("nrj,nr->nj", vt[:, :rank], coef)
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
+    scale = np.maximum(np.linalg.norm(b, axis=1),
+                       (s[:, 0] if s.shape[1] else 0.0) * np.linalg.norm(x, axis=1))
+    null = vt[:, rank:].transpose(0, 2, 1)
+    if batch:
+        return MinNorm(x, rank, s, null, residual, scale)
+    return MinNorm(x[0], rank, s[0], null[0], float(residual[0]), float(scale[0]))
 
 
 @dataclass
@@ -216,23 +233,28 @@ class NewtonResult:
     jac: np.ndarray
 
 
-def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
+def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrate=None,
+           solve=None):
     """Solve c(q) = 0 over the coordinates `free` by minimum-norm Newton steps.
 
     Each step is dq_free = -J[:, free]^+ c (`min_norm`: redundant rows and rank deficiency
     are legal), clipped to `max_step` in norm far from the solution.
 
     Args:
-        evaluate: ``evaluate(q) -> (c (m,), J (m, n))``.
-        q0: Start, shape (n,).
-        free: Indices of the coordinates Newton moves.
+        evaluate: ``evaluate(q) -> (c (m,), J (m, nv))``.
+        q0: Start, shape (nq,).
+        free: Indices of the velocity coordinates Newton moves.
         tol: Convergence on max |c| [m or rad].
         max_iter: Iteration limit.
         max_step: Largest step norm [rad or m].
+        integrate: ``integrate(q, dv) -> q`` on the configuration manifold (default
+            q[free] += dv[free], for nq == nv).
+        solve: ``solve(a, b) -> x`` replacing the minimum-norm step where the caller knows
+            the passive block is square and regular (a fast path: LU), default `min_norm`.
 
     Returns:
-        NewtonResult; when it did not converge, its residual_max is above `tol` (the caller
-        names the closures at fault from `res`).
+        NewtonResult of the smallest residual reached; when it did not converge, its
+        residual_max is above `tol` (the caller names the closures at fault from `res`).
     """
     q = np.array(q0, dtype=float)
     best = None
@@ -243,11 +265,17 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
             best = NewtonResult(q.copy(), err, it, res, jac)
         if err <= tol or it == max_iter:
             break
-        step = -min_norm(jac[:, free], res).x
+        jp = jac[:, free]
+        step = -(min_norm(jp, res).x if solve is None else solve(jp, res))
         norm = math.sqrt(step @ step)
         if norm > max_step:
             step *= max_step / norm
-        q[free] += step
+        if integrate is None:
+            q[free] += step
+        else:
+            dv = np.zeros(jac.shape[1])
+            dv[free] = step
+            q = integrate(q, dv)
     return best
 
 

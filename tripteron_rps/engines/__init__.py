@@ -5,7 +5,10 @@ either engine installed:
 
 * `modelgen`: yaml -> xacro -> URDF tree, loop closures, assembled start configurations,
   Pinocchio model; writes `models/generated/`.
-* `closed_loop`: engine-independent closure residuals, Jacobians, drift, Newton, least squares.
+* `closed_loop`: the two papers' closure rows and batched solves (their Newton and
+  minimum-norm step are `tripteron_rps.closed_loop`'s, the one generic core).
+* `registry`: engines for any section-9 mechanism by name (`solve_mechanism`);
+  `pinocchio_generic` is the Pinocchio one.
 * `pinocchio`, `mujoco`: ``solve(params, traj, variant="modified")`` -> section-5 table.
 * `urdf_mjcf`, `mjcf`: URDF -> MjSpec and the MJCF writer.
 """

@@ -34,11 +34,13 @@ convention when A is the first-named body.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
+
+from .. import closed_loop as core
+from ..closed_loop import NewtonResult  # noqa: F401  (re-exported: the one Newton's result)
 
 #: Number of angular rows of each closure kind (all kinds have 3 point rows first).
 ANGULAR_ROWS = {"point": 0, "universal": 1, "revolute": 2, "weld": 3}
@@ -409,24 +411,13 @@ def closure_wrench_batch(closures, rot_a, rot_b, lam):
     return out
 
 
-@dataclass
-class NewtonResult:
-    """Outcome of `newton_passive`: q (nq,), max |residual|, iterations, last (res, jac)."""
-
-    q: np.ndarray
-    residual_max: float
-    iterations: int
-    res: np.ndarray
-    jac: np.ndarray
-
-
 def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter=50,
                    max_step=0.5):
-    """Solve c(q) = 0 for the passive coordinates by Newton, the others held fixed.
+    """The shared Newton (`tripteron_rps.closed_loop.newton`) with the LU fast path.
 
-    Each step solves J_c[:, passive] dv_p = -c (LU when square; least squares when the
-    over-constrained Tripteron has more rows than passive coordinates) and integrates q on its
-    manifold; steps are clipped to `max_step` (norm) far from the solution.
+    The two papers' passive blocks are square and regular (the over-constrained Tripteron's
+    tall and of full column rank), so each step solves J_c[:, passive] dv_p = -c by
+    `solve_small` instead of the SVD; steps are clipped to `max_step` (norm).
 
     Args:
         evaluate: ``evaluate(q) -> (c (m,), J_c (m, nv))`` at configuration q.
@@ -443,26 +434,12 @@ def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter
     Raises:
         ClosureError: no convergence within `max_iter` iterations.
     """
-    q = np.array(q0, dtype=float)
-    for it in range(max_iter + 1):
-        res, jac = evaluate(q)
-        err = float(abs(res).max())
-        if err <= tol:
-            return NewtonResult(q, err, it, res, jac)
-        if it == max_iter:
-            break
-        dvp = _solve(jac[:, passive], -res)
-        norm = math.sqrt(np.dot(dvp, dvp))
-        if norm > max_step:
-            dvp *= max_step / norm
-        if integrate is None:  # vector space: q + dv on the passive coordinates only
-            q[passive] += dvp
-        else:
-            dv = np.zeros(jac.shape[1])
-            dv[passive] = dvp
-            q = integrate(q, dv)
-    raise ClosureError(f"loop closure did not converge: max |c| = {err:.3g} after {max_iter} "
-                       "Newton steps")
+    result = core.newton(evaluate, q0, passive, tol=tol, max_iter=max_iter, max_step=max_step,
+                         integrate=integrate, solve=_solve)
+    if result.residual_max > tol:
+        raise ClosureError(f"loop closure did not converge: max |c| = "
+                           f"{result.residual_max:.3g} after {max_iter} Newton steps")
+    return result
 
 
 def complete_rates(jac, active, passive, rate_active, bias=None):
@@ -575,15 +552,13 @@ def solve_actuation(selection, jac, tau_tree, rank_rtol=1e-10):
     if full:
         x = np.linalg.solve(a, b)[..., 0]
         null = np.zeros((n, n_x, 0))
-    else:  # one full SVD: rank, condition number, minimum-norm solution, null space
-        u, s, vt = np.linalg.svd(a)
+    else:  # the one minimum-norm step (one full SVD: rank, solution, null space)
+        try:
+            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol)
+        except core.ClosedLoopError as exc:
+            raise ClosureError(f"rank of [S J_c^T]: {exc}") from None
+        s, x, null = sol.s, sol.x, sol.null.copy()
         rank, cond = rank_cond(s)
-        if np.any(rank != rank[0]):
-            raise ClosureError(f"rank of [S J_c^T] changes along the trajectory: {set(rank)}")
-        r = int(rank[0])
-        coef = np.einsum("nir,ni->nr", u[:, :, :r], b[..., 0]) / s[:, :r]
-        x = np.einsum("nrj,nr->nj", vt[:, :r], coef)
-        null = vt[:, r:].transpose(0, 2, 1).copy()
     residual = np.linalg.norm((a @ x[..., None] - b)[..., 0], axis=1)
     if batch:
         report = ActuationReport(rank, cond, residual, s, null)

@@ -106,11 +106,9 @@ class PinocchioMechanism:
     def frame_pairs(self, q, qd=None):
         """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0)."""
         m, d = self.model, self.data
-        if qd is None:
-            pin.forwardKinematics(m, d, q)
-        else:
+        if qd is not None:  # velocities and classical accelerations at qdd = 0
             pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
-        pin.computeJointJacobians(m, d, q)
+        pin.computeJointJacobians(m, d, q)  # (also the placements)
         pin.updateFramePlacements(m, d)
         return [(self._frame(a, qd is not None), self._frame(b, qd is not None))
                 for a, b in self.frames]
@@ -193,15 +191,17 @@ class PinocchioMechanism:
             out[m.idx_vs[i]] = np.concatenate([rot @ d.f[i].linear, rot @ d.f[i].angular])
         return out, d.tau.copy()
 
-    def sample(self, q, qd_act, qdd_act, t=None):
+    def sample(self, q, qd_act, qdd_act, t=None, jac=None):
         """Rates, forces and wrenches at one closed configuration q.
+
+        `jac`: the constraint Jacobian at q if known (Newton's last evaluation).
 
         Returns:
             (qd, qdd, ForceSolution, joint wrenches (n, 6) Pinocchio order, loop wrenches
             (k, 6), measure) where measure is `closed_loop.singularity_measure`.
         """
-        pairs = self.frame_pairs(q)
-        _, jac = self.constraints(q, pairs)
+        if jac is None:
+            _, jac = self.constraints(q)
         measure = cl.singularity_measure(jac[:, self.free])
         if measure < cl.SINGULAR_RTOL:
             raise WorkspaceError(f"singular pose: the passive block's s_min/s_max = "
@@ -246,10 +246,12 @@ def solve_states(mech, traj):
         else:  # second-order predictor from the previous sample
             dt = t - traj.t[i - 1]
             guess = _q_of(pm, traj.q[i], q + qd * dt + 0.5 * qdd * dt * dt)
-        q = pm.close(guess, t=t).q
+        closed = pm.close(guess, t=t)
+        q = closed.q
         if i == 0:
             structure.require_determined(mech, structure.structure(pm, q))
-        qd, qdd, sol, wrenches, loops, _ = pm.sample(q, traj.qd[i], traj.qdd[i], t=t)
+        qd, qdd, sol, wrenches, loops, _ = pm.sample(q, traj.qd[i], traj.qdd[i], t=t,
+                                                     jac=closed.jac)
         out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches[order].ravel(),
                                  loops.ravel(), sol.lam[n_loop:]])
         states[:, i] = q, qd, qdd
