@@ -139,3 +139,19 @@ def test_xacro_tree_with_arguments_and_any_root_name(tmp_path):
 def test_unknown_catalogue_name_lists_the_catalogue():
     with pytest.raises(InputError, match="cassie_like"):
         load_mechanism("no_such_mechanism")
+
+
+def test_check_finds_an_assembly_to_paste(run_cli, tmp_path):
+    """Actuators where the loop cannot close: check names the closure and prints an assembled
+    pose from its random-start search, which pasted back makes the folder usable."""
+    folder = _copy(tmp_path, "5bar_linkage_iso3d",
+                   lambda y: y[:y.index("initial_configuration")]
+                   + "initial_configuration: {mot1: -2.5, mot2: 2.5}\n")
+    status, out, err = run_cli("check", folder)
+    assert status == 2 and "closure 1 (closedloop3D_1B -> closedloop3D_1A, 3d)" in err
+    snippet = out[out.index("initial_configuration:"):out.index("not usable")]
+    yaml = folder / "robot.yaml"
+    text = yaml.read_text()
+    yaml.write_text(text[:text.index("initial_configuration")] + snippet)
+    status, out, err = run_cli("check", folder)
+    assert status == 0, err

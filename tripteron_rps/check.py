@@ -20,6 +20,26 @@ def _fmt(x):
     return f"{x:.3g}"
 
 
+def _snippet(pm, q, p):
+    p("initial_configuration:")
+    for j in pm.mech.joints:
+        v = float(q[pm.idx[j.name]])
+        if abs(v) > 1e-15:
+            p(f"  {j.name}: {v:.15g}")
+
+
+def _suggest_assembly(pm, p, starts=24):
+    """Search assembled poses from random starts (every joint free); print the nearest one."""
+    found = structure.search_assembly(pm, starts=starts)
+    if not found:
+        p(f"no assembled pose found from {starts} random starts either: the closures (frames "
+          "or kinds) are probably wrong")
+        return
+    p(f"{len(found)} assembled pose(s) found by Newton from {starts} random starts; the one "
+      "nearest the URDF zero (paste it, then run check again):")
+    _snippet(pm, found[0][0], p)
+
+
 def check(path_or_name, out, err):
     """Write the report of one mechanism folder; returns the exit status (0 usable, 2 not).
 
@@ -67,6 +87,7 @@ def check(path_or_name, out, err):
     if lock_res.size and np.abs(lock_res).max() > NEWTON_TOL:
         errors.append(f"the locks cannot be held: residual {_fmt(np.abs(lock_res).max())}")
     if errors:  # the structure of an unassembled pose means nothing
+        _suggest_assembly(pm, p)
         for e in errors:
             print(f"error: {mech.yaml_path}: {e}", file=err)
         p("not usable: the loops do not close")
@@ -91,11 +112,7 @@ def check(path_or_name, out, err):
                       "unique (an actuator moves no independent direction)")
     p(f"cond [S J^T] = {_fmt(st.cond)}; passive block s_min/s_max = {_fmt(st.measure)}")
     p("assembled configuration (yaml, for initial_configuration):")
-    p("initial_configuration:")
-    for j in mech.joints:
-        v = float(result.q[pm.idx[j.name]])
-        if abs(v) > 1e-15:
-            p(f"  {j.name}: {v:.15g}")
+    _snippet(pm, result.q, p)
     for e in errors:
         print(f"error: {mech.yaml_path}: {e}", file=err)
     p("usable" if not errors else f"not usable: {len(errors)} error(s)")

@@ -234,7 +234,7 @@ class NewtonResult:
 
 
 def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrate=None,
-           solve=None):
+           solve=None, stall=15):
     """Solve c(q) = 0 over the coordinates `free` by minimum-norm Newton steps.
 
     Each step is dq_free = -J[:, free]^+ c (`min_norm`: redundant rows and rank deficiency
@@ -251,6 +251,7 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrat
             q[free] += dv[free], for nq == nv).
         solve: ``solve(a, b) -> x`` replacing the minimum-norm step where the caller knows
             the passive block is square and regular (a fast path: LU), default `min_norm`.
+        stall: Stop after this many steps without a new smallest residual (a stalled start).
 
     Returns:
         NewtonResult of the smallest residual reached; when it did not converge, its
@@ -263,7 +264,7 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrat
         err = float(np.abs(res).max()) if res.size else 0.0
         if best is None or err < best.residual_max:
             best = NewtonResult(q.copy(), err, it, res, jac)
-        if err <= tol or it == max_iter:
+        if err <= tol or it == max_iter or it - best.iterations > stall:
             break
         jp = jac[:, free]
         step = -(min_norm(jp, res).x if solve is None else solve(jp, res))

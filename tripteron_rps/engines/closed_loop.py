@@ -435,7 +435,7 @@ def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter
         ClosureError: no convergence within `max_iter` iterations.
     """
     result = core.newton(evaluate, q0, passive, tol=tol, max_iter=max_iter, max_step=max_step,
-                         integrate=integrate, solve=_solve)
+                         integrate=integrate, solve=_solve, stall=max_iter)
     if result.residual_max > tol:
         raise ClosureError(f"loop closure did not converge: max |c| = "
                            f"{result.residual_max:.3g} after {max_iter} Newton steps")
