@@ -112,3 +112,25 @@ def test_registry_table_matches_the_engine():
     table = solve_mechanism(mech, traj, model="pinocchio")
     assert list(table.columns) == output_columns(mech)
     assert np.array_equal(table.to_numpy(), pg.solve(mech, traj))
+
+
+@pytest.mark.parametrize("name", ["cassie_like", "robot_delta"])
+def test_joint_wrenches_along_the_axes_are_the_generalized_forces(name):
+    """Each joint wrench (parent on child, world, about the joint origin) projected on its
+    axis is the joint's generalized force: act_j if actuated, lock_j if locked, else 0."""
+    mech = load_mechanism(name)
+    traj = load_motion(DATA / f"{name}.toml", mech)
+    table, qs, _, _ = pg.solve_states(mech, traj)
+    cols = output_columns(mech)
+    pm = pg.PinocchioMechanism(mech)
+    i = len(traj.t) // 2
+    pin.forwardKinematics(pm.model, pm.data, qs[i])
+    scale = np.abs(table[i, [cols.index(f"act_{j}") for j in mech.actuated]]).max()
+    for j in mech.joints:
+        part = "f" if j.type == "prismatic" else "m"  # force along a slider, else moment
+        moment = table[i, [cols.index(f"{j.name}_{part}{c}") for c in "xyz"]]
+        axis = pm.data.oMi[pm.model.getJointId(j.name)].rotation @ j.axis
+        expected = (table[i, cols.index(f"act_{j.name}")] if j.name in mech.actuated else
+                    table[i, cols.index(f"lock_{j.name}")] if j.name in mech.locked else 0.0)
+        # round-off of the force solve and the second rnea: 1e-12 of the largest force
+        assert moment @ axis == pytest.approx(expected, abs=1e-12 * max(1.0, scale))
