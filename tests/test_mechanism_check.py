@@ -155,3 +155,32 @@ def test_check_finds_an_assembly_to_paste(run_cli, tmp_path):
     yaml.write_text(text[:text.index("initial_configuration")] + snippet)
     status, out, err = run_cli("check", folder)
     assert status == 0, err
+
+
+def test_serial_arm_without_closures_matches_lagrange(tmp_path):
+    """No closure, no passive joint: a continuous joint carrying a slider. Lagrange:
+    tau = (I_a + I_b + m r^2) th'' + 2 m r r' th', f = m (r'' - r th'^2), r = s + 0.5 m."""
+    from tripteron_rps.engines.registry import solve_mechanism
+    from tripteron_rps.trajectory import Trajectory
+
+    (tmp_path / "robot.urdf").write_text("""<robot name="arm"><link name="base"/>
+  <link name="a"><inertial><mass value="1"/><inertia ixx="1" ixy="0" ixz="0" iyy="1" iyz="0"
+    izz="1"/></inertial></link>
+  <link name="b"><inertial><origin xyz="0.5 0 0"/><mass value="2"/><inertia ixx="1" ixy="0"
+    ixz="0" iyy="1" iyz="0" izz="1"/></inertial></link>
+  <joint name="j1" type="continuous"><parent link="base"/><child link="a"/>
+    <axis xyz="0 0 1"/></joint>
+  <joint name="s1" type="prismatic"><parent link="a"/><child link="b"/><axis xyz="1 0 0"/>
+    <limit lower="0" upper="1" effort="1" velocity="1"/></joint></robot>""")
+    (tmp_path / "robot.yaml").write_text("name_mot: [j1, s1]\n")
+    mech = load_mechanism(tmp_path)
+    t = np.linspace(0.0, 1.0, 5)
+    q = np.stack([np.sin(t), 0.3 + 0.1 * t**2], axis=1)
+    qd = np.stack([np.cos(t), 0.2 * t], axis=1)
+    qdd = np.stack([-np.sin(t), np.full_like(t, 0.2)], axis=1)
+    table = solve_mechanism(mech, Trajectory(mech.name, mech.actuated, t, q, qd, qdd))
+    r, rd = q[:, 1] + 0.5, qd[:, 1]
+    tau = (2.0 + 2.0 * r**2) * qdd[:, 0] + 4.0 * r * rd * qd[:, 0]
+    force = 2.0 * (qdd[:, 1] - r * qd[:, 0] ** 2)
+    assert np.allclose(table.act_j1, tau, rtol=0, atol=1e-13)
+    assert np.allclose(table.act_s1, force, rtol=0, atol=1e-13)

@@ -206,7 +206,13 @@ def min_norm(a, b, rtol=RANK_RTOL):
     """
     batch = a.ndim == 3
     a, b = (a, b) if batch else (a[None], b[None])
-    u, s, vt = np.linalg.svd(a)
+    if a.shape[1] == 0 or a.shape[2] == 0:  # no rows or no unknowns: x = 0
+        n, m, k = a.shape
+        u, s, vt = np.zeros((n, m, m)), np.zeros((n, 0)), np.broadcast_to(np.eye(k), (n, k, k))
+        for i in range(n):
+            u[i] = np.eye(m)
+    else:
+        u, s, vt = np.linalg.svd(a)
     ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
     if np.any(ranks != ranks[0]):
         raise ClosedLoopError(f"the rank changes along the samples: {sorted(set(ranks))}")
@@ -307,17 +313,19 @@ def rates(jac, active, free, rate_active, bias=None):
 
 def singularity_measure(jac_passive):
     """The passive block's smallest singular value over its largest (0: singular or idle)."""
+    if jac_passive.shape[1] == 0:  # no passive coordinate: nothing can become singular
+        return 1.0
+    if jac_passive.shape[0] < jac_passive.shape[1]:
+        return 0.0
     s = np.linalg.svd(jac_passive, compute_uv=False)
-    if jac_passive.shape[0] < jac_passive.shape[1] or not s.size or s[0] == 0:
+    if s[0] == 0:
         return 0.0
     return float(s[-1] / s[0])
 
 
 def idle_directions(jac_passive):
     """Null space of the passive block (motions with every actuator locked), (n_p, k)."""
-    u, s, vt = np.linalg.svd(jac_passive)
-    rank = int(np.sum(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
-    return vt[rank:].T
+    return min_norm(jac_passive, np.zeros(jac_passive.shape[0])).null
 
 
 def moving_joints(direction, names, rtol=1e-6):
