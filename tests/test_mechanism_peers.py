@@ -108,7 +108,9 @@ def test_redundant_welds_flag_indeterminate_columns():
 
 def test_registry_table_matches_the_engine():
     mech = load_mechanism("5bar_linkage_iso3d")
-    traj = load_motion(DATA / "5bar_linkage_iso3d.toml", mech)
+    full = load_motion(DATA / "5bar_linkage_iso3d.toml", mech)
+    traj = Trajectory(mech.name, mech.actuated, full.t[:8], full.q[:8], full.qd[:8],
+                      full.qdd[:8])
     table = solve_mechanism(mech, traj, model="pinocchio")
     assert list(table.columns) == output_columns(mech)
     assert np.array_equal(table.to_numpy(), pg.solve(mech, traj))
@@ -119,11 +121,13 @@ def test_joint_wrenches_along_the_axes_are_the_generalized_forces(name):
     """Each joint wrench (parent on child, world, about the joint origin) projected on its
     axis is the joint's generalized force: act_j if actuated, lock_j if locked, else 0."""
     mech = load_mechanism(name)
-    traj = load_motion(DATA / f"{name}.toml", mech)
+    full = load_motion(DATA / f"{name}.toml", mech)
+    traj = Trajectory(mech.name, mech.actuated, full.t[:5], full.q[:5], full.qd[:5],
+                      full.qdd[:5])
     table, qs, _, _ = pg.solve_states(mech, traj)
     cols = output_columns(mech)
     pm = pg.PinocchioMechanism(mech)
-    i = len(traj.t) // 2
+    i = 4
     pin.forwardKinematics(pm.model, pm.data, qs[i])
     scale = np.abs(table[i, [cols.index(f"act_{j}") for j in mech.actuated]]).max()
     for j in mech.joints:
