@@ -94,8 +94,14 @@ def test_energy_balance(name):
     dT, dV = stencil @ kin, stencil @ pot
     power = tau[2] @ qd[2]
     scale = max(abs(power), abs(dT), abs(dV))
-    # stencil round-off eps |E| / h ~ 1e-12 |E| and truncation < 1e-12: 1e-7 relative
-    assert abs(power - (dT + dV)) <= 1e-7 * scale
+    # state tolerance: positions closed to NEWTON_TOL move V by |dV/dq| NEWTON_TOL (dV/dq the
+    # generalized gravity forces), and E is rounded to eps |E|; the stencil's weights sum to
+    # 18 / (12 h); its truncation (omega h)^4 / 30 < 1e-12 relative
+    grav = max(np.abs(pin.computeGeneralizedGravity(m, d, qs[i])).sum() for i in range(t.size))
+    energy = max(abs(e) for e in kin + pot)
+    tol = 1e-9 * scale + 18 / (12 * h) * (pg.NEWTON_TOL * grav + 4 * np.finfo(float).eps
+                                          * energy)
+    assert abs(power - (dT + dV)) <= tol
 
 
 def test_redundant_welds_flag_indeterminate_columns():
