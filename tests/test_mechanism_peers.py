@@ -144,3 +144,16 @@ def test_joint_wrenches_along_the_axes_are_the_generalized_forces(name):
                     table[i, cols.index(f"lock_{j.name}")] if j.name in mech.locked else 0.0)
         # round-off of the force solve and the second rnea: 1e-12 of the largest force
         assert moment @ axis == pytest.approx(expected, abs=1e-12 * max(1.0, scale))
+
+
+@pytest.mark.parametrize("name", ["5bar_linkage_iso6d", "cassie_like"])
+def test_lu_fast_path_gives_the_same_table(name):
+    """Newton by LU (square regular passive block) or by the minimum-norm SVD step: both
+    close to NEWTON_TOL, so the tables agree far below 1e-9 of the largest entry."""
+    mech = load_mechanism(name)
+    full = load_motion(DATA / f"{name}.toml", mech)
+    traj = Trajectory(mech.name, mech.actuated, full.t[:10], full.q[:10], full.qd[:10],
+                      full.qdd[:10])
+    fast = pg.solve_states(mech, traj, fast=True)[0]
+    slow = pg.solve_states(mech, traj, fast=False)[0]
+    assert np.abs(fast - slow).max() <= 1e-9 * max(1.0, np.abs(slow).max())

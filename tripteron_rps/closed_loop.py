@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg.lapack import dgesv as _dgesv
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
@@ -226,6 +227,22 @@ def min_norm(a, b, rtol=RANK_RTOL):
     if batch:
         return MinNorm(x, rank, s, null, residual, scale)
     return MinNorm(x[0], rank, s[0], null[0], float(residual[0]), float(scale[0]))
+
+
+def solve_small(a, b):
+    """Solve a x = b by LU (square) or the normal equations (tall, consistent, full rank).
+
+    LAPACK ``dgesv`` called directly (numpy's `solve` costs ~10 us per small system in its
+    Python checks, dgesv ~1.3 us: this runs once per Newton step). cond(a)^2 stays small for
+    these mechanisms; a singular system falls back to least squares.
+    """
+    if a.shape[0] == a.shape[1]:
+        x, info = _dgesv(a, b)[2:]
+    else:
+        x, info = _dgesv(np.dot(a.T, a), np.dot(a.T, b))[2:]
+    if info == 0:
+        return x
+    return np.linalg.lstsq(a, b, rcond=None)[0]
 
 
 @dataclass

@@ -37,10 +37,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
 
 from .. import closed_loop as core
-from ..closed_loop import NewtonResult  # noqa: F401  (re-exported: the one Newton's result)
+from ..closed_loop import (
+    NewtonResult,  # noqa: F401  (re-exported: the one Newton's result)
+    solve_small,  # re-exported: the LU fast path
+)
 
 #: Number of angular rows of each closure kind (all kinds have 3 point rows first).
 ANGULAR_ROWS = {"point": 0, "universal": 1, "revolute": 2, "weld": 3}
@@ -111,22 +113,6 @@ def _cross(a, b):
     """Cross product of two 3-vectors (np.cross costs ~20 us per call on small arrays)."""
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
                      a[0] * b[1] - a[1] * b[0]])
-
-
-def solve_small(a, b):
-    """Solve a x = b by LU (square) or the normal equations (tall, consistent, full rank).
-
-    LAPACK ``dgesv`` called directly (numpy's `solve` costs ~10 us per small system in its
-    Python checks, dgesv ~1.3 us: this runs once per Newton step). cond(a)^2 stays small for
-    these mechanisms; a singular system falls back to least squares.
-    """
-    if a.shape[0] == a.shape[1]:
-        x, info = _dgesv(a, b)[2:]
-    else:
-        x, info = _dgesv(np.dot(a.T, a), np.dot(a.T, b))[2:]
-    if info == 0:
-        return x
-    return np.linalg.lstsq(a, b, rcond=None)[0]
 
 
 _solve = solve_small

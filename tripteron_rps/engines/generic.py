@@ -58,6 +58,9 @@ class MechanismModel:
             self.q_init[idx[j]] = v
         self.q_lock = self.q_init[self.locked].copy()
         self.rows = [cl.ROWS[c.kind] for c in mech.closures]
+        #: Newton's step solver: None (the minimum-norm SVD step) or `closed_loop.solve_small`
+        #: (LU), which `solve_states` selects when the passive block is square and regular.
+        self.newton_solve = None
 
     def constraints(self, q, pairs=None):
         """c(q) and J (rows: closures in yaml order, then the locks)."""
@@ -90,7 +93,8 @@ class MechanismModel:
 
     def close(self, q0, t=None):
         """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
-        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL)
+        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL,
+                           solve=self.newton_solve)
         if result.residual_max > NEWTON_TOL:
             bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
                    f"{r:.3g}" for c, r in zip(self.mech.closures,
@@ -140,12 +144,13 @@ class MechanismModel:
         return qd, qdd, sol, wrenches, self.loop_wrenches(sol.lam[:n_loop], pairs), measure
 
 
-def solve_states(model, traj):
+def solve_states(model, traj, fast=True):
     """Output table and tree states along a trajectory: (table, q, qd, qdd (N, n)).
 
     The first sample is assembled by Newton from `initial_configuration` with the actuated
     joints at the sample (then the idle directions and dependent actuators are refused);
-    each later one starts from the previous sample's second-order prediction.
+    each later one starts from the previous sample's second-order prediction. `fast`: Newton
+    steps by LU where the passive block is square and regular (no redundant rows).
     """
     mech = model.mech
     order = [model.idx[j.name] for j in mech.joints]
@@ -163,7 +168,10 @@ def solve_states(model, traj):
         closed = model.close(guess, t=t)
         q = closed.q
         if i == 0:
-            structure.require_determined(mech, structure.structure(model, q))
+            st = structure.structure(model, q)
+            structure.require_determined(mech, st)
+            square = st.rows == len(model.free) == st.passive_rank
+            model.newton_solve = cl.solve_small if fast and square else None
         qd, qdd, sol, wrenches, loops, _ = model.sample(q, traj.qd[i], traj.qdd[i], t=t,
                                                         jac=closed.jac)
         out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches[order].ravel(),

@@ -129,13 +129,14 @@ class PinocchioMechanism(generic.MechanismModel):
         return out
 
 
-def solve_states(mech, traj):
+def solve_states(mech, traj, fast=True):
     """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, n)).
 
-    q, qd, qdd are in Pinocchio coordinate order (`PinocchioMechanism.idx`).
+    q, qd, qdd are in Pinocchio coordinate order (`PinocchioMechanism.idx`); `fast`: see
+    `generic.solve_states`.
     """
     return generic.solve_states(PinocchioMechanism(mech, effective_gravity(mech, traj.gravity)),
-                                traj)
+                                traj, fast=fast)
 
 
 def solve(mech, traj):
