@@ -56,11 +56,13 @@ def _parser():
     parser = argparse.ArgumentParser(prog="tripteron-rps", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="inverse dynamics of one trajectory with one model")
-    p.add_argument("mechanism", choices=("tripteron", "rps"))
+    p.add_argument("mechanism", help="tripteron, rps, a catalogue name (models/<name>/) or a "
+                   "mechanism folder (robot.yaml + URDF, docs/mechanisms.md)")
     p.add_argument("trajectory", help="trajectory file (.toml expressions or .csv samples)")
     p.add_argument("--out", required=True,
                    help="output CSV (ARCHITECTURE.md section 5 columns); '-' for stdout")
-    p.add_argument("--model", choices=MODELS, default="analytic")
+    p.add_argument("--model", default=None,
+                   help=f"{', '.join(MODELS)} (default analytic; pinocchio for a mechanism folder)")
     p.add_argument("--variant", choices=VARIANTS, default="modified")
     p.add_argument("--params", default=None,
                    help="parameter yaml (default: models/<mechanism>.yaml)")
@@ -73,11 +75,27 @@ def _parser():
     p.add_argument("--report", action="store_true",
                    help="engines: print the closed-loop least-squares report (rank and condition "
                    "number of [S J_c^T], closure residual) on stderr")
+    c = sub.add_parser("check", help="what the engines see in a mechanism folder")
+    c.add_argument("mechanism", help="catalogue name or mechanism folder")
     return parser
 
 
 def _warning_line(message, category, filename, lineno, file=None, line=None):
     print(f"warning: {message}", file=sys.stderr)
+
+
+def _solve_mechanism(args):
+    """`solve MECHANISM_FOLDER TRAJ`: a mechanism folder solved by a generic engine."""
+    from .engines.registry import solve_mechanism
+    from .mechanism.description import load_mechanism
+    from .mechanism.motion import load_motion
+
+    mech = load_mechanism(args.mechanism)
+    if args.variant != "modified" or args.params is not None or args.report or args.state:
+        raise TripteronRpsError("--variant, --params, --report and --state apply to tripteron "
+                                "and rps only")
+    traj = load_motion(args.trajectory, mech)
+    return solve_mechanism(mech, traj, model=args.model or "pinocchio")
 
 
 def _solve(args):
@@ -86,6 +104,12 @@ def _solve(args):
     from .api import solve, solve_detailed
     from .params import load_params
     from .trajectory import load_trajectory
+
+    if args.mechanism not in ("tripteron", "rps"):
+        return _solve_mechanism(args)
+    args.model = args.model or "analytic"
+    if args.model not in MODELS:
+        raise TripteronRpsError(f"unknown model {args.model!r} (one of {', '.join(MODELS)})")
 
     if args.state and args.model == "analytic":
         raise TripteronRpsError("--state: the analytical models give no engine tree state; "
@@ -111,6 +135,10 @@ def main(argv=None):
     """Run the command line; returns the exit status (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     warnings.showwarning = _warning_line
+    if args.command == "check":
+        from .check import check
+
+        return check(args.mechanism, sys.stdout, sys.stderr)
     try:
         write_csv_atomic(_solve(args), args.out, args.precision)
     except TripteronRpsError as exc:

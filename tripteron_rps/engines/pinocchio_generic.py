@@ -1,0 +1,149 @@
+"""Closed-loop inverse dynamics of any section-9 mechanism with Pinocchio.
+
+The tree is built from the URDF text (`pin.buildModelFromXML`, root link fixed to the world);
+each closure frame C_A, C_B becomes an operational frame on the joint that moves its body.
+`generic.MechanismModel` does the rest (Newton, continuation, rates, the [S J^T] solve); this
+module supplies the engine's three parts:
+
+* the closure frames' poses, Jacobians (LOCAL_WORLD_ALIGNED) and classical accelerations;
+* b = M qdd + h (`rnea`);
+* the joint wrenches: the multipliers applied as external wrenches (closure k: W lambda_k on
+  B's body at C_B's origin, its opposite on A's body) in a second `rnea`, whose `data.f[i]`
+  is the wrench of the parent on joint i's child (rotated to world axes, joint origin).
+"""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pinocchio as pin
+
+from .. import closed_loop as cl
+from ..errors import InputError
+from ..mechanism.description import effective_gravity
+from . import generic
+
+NEWTON_TOL = generic.NEWTON_TOL
+
+
+def _urdf_revolute(text):
+    """The URDF with ``continuous`` joints written as ``revolute`` (one coordinate: nq = nv)."""
+    def fix(match):
+        joint = match.group(0).replace('type="continuous"', 'type="revolute"')
+        if "<limit" not in joint:
+            joint = joint.replace("</joint>", '<limit lower="-1e30" upper="1e30" effort="0" '
+                                  'velocity="0"/></joint>')
+        return joint
+    return re.sub(r'<joint[^>]*type="continuous".*?</joint>', fix, text, flags=re.S)
+
+
+class PinocchioMechanism(generic.MechanismModel):
+    """A `Mechanism` as a Pinocchio model with its closure frames.
+
+    Attributes:
+        model, data: Pinocchio model (coordinates in Pinocchio order) and its data.
+        frames: Per closure (frame id of C_A, frame id of C_B), named ``loop<k>_A/B``.
+        (and those of `generic.MechanismModel`)
+    """
+
+    def __init__(self, mech, gravity=None):
+        try:
+            self.model = pin.buildModelFromXML(_urdf_revolute(mech.urdf_text))
+        except (RuntimeError, ValueError) as exc:
+            raise InputError(f"Pinocchio cannot read the tree: {exc}", file=mech.urdf_path) \
+                from None
+        m = self.model
+        m.gravity.linear = np.asarray(mech.gravity if gravity is None else gravity, float)
+        names = [m.names[i] for i in range(1, m.njoints)]
+        if m.nq != m.nv or sorted(names) != sorted(mech.joint_names):
+            raise InputError("Pinocchio's joints differ from the URDF's moving joints",
+                             file=mech.urdf_path)
+        super().__init__(mech, {n: m.idx_vs[m.getJointId(n)] for n in names})
+        self.frames = []
+        for c in mech.closures:
+            pair = []
+            for link, placement, tag in ((c.link_a, c.placement_a, "A"),
+                                         (c.link_b, c.placement_b, "B")):
+                body = m.frames[m.getFrameId(link, pin.BODY)]
+                pose = body.placement * pin.SE3(placement[:3, :3].copy(), placement[:3, 3])
+                pair.append(m.addFrame(pin.Frame(f"loop{c.index}_{tag}", body.parentJoint,
+                                                 pose, pin.FrameType.OP_FRAME)))
+            self.frames.append(tuple(pair))
+        self.data = m.createData()
+
+    # -- kinematics ------------------------------------------------------------------------
+    def _frame(self, fid, acc=False):
+        d, m = self.data, self.model
+        pose = d.oMf[fid]
+        jac = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
+        a = (pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED).vector
+             if acc else None)
+        return cl.Frame(pose.rotation.copy(), pose.translation.copy(), jac, a)
+
+    def frame_pairs(self, q, qd=None):
+        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0)."""
+        m, d = self.model, self.data
+        if qd is not None:  # velocities and classical accelerations at qdd = 0
+            pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
+        pin.computeJointJacobians(m, d, q)  # (also the placements)
+        pin.updateFramePlacements(m, d)
+        return [(self._frame(a, qd is not None), self._frame(b, qd is not None))
+                for a, b in self.frames]
+
+    # -- dynamics ---------------------------------------------------------------------------
+    def inverse_dynamics(self, q, qd, qdd):
+        """The generalized forces M qdd + h (rnea, gravity included), shape (n,)."""
+        return pin.rnea(self.model, self.data, q, qd, qdd).copy()
+
+    def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
+        """Parent-on-child wrench of every joint (Pinocchio order), world axes, (n, 6).
+
+        `lam`: multipliers of the closure rows; closure k's wrench W lambda_k acts on B's body
+        at C_B's origin and its opposite on A's body (external forces of the second rnea).
+        """
+        m, d = self.model, self.data
+        pin.forwardKinematics(m, d, q)  # the joint placements of the wrench conversions
+        fext = [pin.Force.Zero() for _ in range(m.njoints)]
+        k = 0
+        for (_, fb), w, (ia, ib) in zip(pairs, self.wrench_maps(pairs), self.frames,
+                                        strict=True):
+            wr = w @ lam[k:k + w.shape[1]]
+            k += w.shape[1]
+            world = pin.Force(wr[:3], wr[3:] + np.cross(fb.pos, wr[:3]))  # about the origin
+            for fid, sign in ((ib, 1.0), (ia, -1.0)):
+                j = m.frames[fid].parentJoint
+                if j:
+                    fext[j] = fext[j] + d.oMi[j].actInv(world * sign)
+        if with_motion:
+            pin.rnea(m, d, q, qd, qdd, fext)
+        else:  # the multipliers' part alone: no motion, no gravity
+            g = m.gravity.linear.copy()
+            m.gravity.linear = np.zeros(3)
+            pin.rnea(m, d, q, np.zeros(m.nv), np.zeros(m.nv), fext)
+            m.gravity.linear = g
+        out = np.empty((m.nv, 6))
+        for i in range(1, m.njoints):
+            rot = d.oMi[i].rotation
+            out[m.idx_vs[i]] = np.concatenate([rot @ d.f[i].linear, rot @ d.f[i].angular])
+        return out
+
+
+def solve_states(mech, traj, fast=True):
+    """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, n)).
+
+    q, qd, qdd are in Pinocchio coordinate order (`PinocchioMechanism.idx`); `fast`: see
+    `generic.solve_states`.
+    """
+    return generic.solve_states(PinocchioMechanism(mech, effective_gravity(mech, traj.gravity)),
+                                traj, fast=fast)
+
+
+def solve(mech, traj):
+    """Section-9 output table of one trajectory, shape (N, len(output_columns(mech)))."""
+    return solve_states(mech, traj)[0]
+
+
+def indeterminate_columns(mech):
+    """Output columns that move along the null space of [S J^T] at the assembled pose."""
+    return generic.indeterminate_columns(PinocchioMechanism(mech))
