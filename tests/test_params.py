@@ -74,9 +74,9 @@ def test_nonsense_is_rejected(tmp_path, mechanism, edit, message):
 
 
 def test_missing_and_malformed_files(tmp_path):
-    with pytest.raises(InputError, match="not found"):
+    with pytest.raises(InputError, match="no such file"):
         load_params(tmp_path / "nope.yaml")
     bad = tmp_path / "bad.yaml"
     bad.write_text("mechanism: tripteron\ngravity: [1, \n")
-    with pytest.raises(InputError, match="malformed yaml"):
+    with pytest.raises(InputError, match="malformed YAML"):
         load_params(bad)

@@ -53,3 +53,51 @@ class InputError(TripteronRpsError):
 
 class WorkspaceError(TripteronRpsError):
     """A pose outside the workspace or at a singularity; `t`, `limb`: the first bad sample."""
+
+
+class InputWarning(UserWarning):
+    """Something about an input file worth knowing that is not an error.
+
+    The message starts with the file: ``FILE: MESSAGE``.
+    """
+
+
+# numpy's floating-point warnings carry no information here: every result a user sees is
+# checked for finiteness and reported with its file and sample time.
+_SILENCED = r"(overflow|underflow|invalid value|divide by zero) encountered"
+
+
+def install_warning_lines(context=None, stream=None):
+    """Show every warning as one ``warning: FILE: MESSAGE`` line (no source line, no traceback).
+
+    Call once at the start of a command (the CLI, ``python -m validate`` and its workers).
+    numpy's floating-point RuntimeWarnings are silenced (see `_SILENCED`).
+
+    Args:
+        context: the file named when a warning's message does not start with one (e.g. the
+            trajectory being run); None: the message alone.
+        stream: where the lines go; None: `sys.stderr` at the time of the warning.
+    """
+    import sys
+    import warnings
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        text = " ".join(str(message).split())
+        if context is not None and not text.startswith(f"{context}:"):
+            text = f"{context}: {text}"
+        print(f"warning: {text}", file=stream or sys.stderr)
+
+    warnings.showwarning = show
+    warnings.filterwarnings("ignore", message=_SILENCED, category=RuntimeWarning)
+
+
+def one_line(exc):
+    """``Type: message`` of an unexpected exception, on one line."""
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text}" if text else type(exc).__name__
+
+
+def shown(value, n=40):
+    """`repr(value)`, cut to `n` characters, for messages about a user's value."""
+    text = repr(value)
+    return text if len(text) <= n else text[:n] + "..."

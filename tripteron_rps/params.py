@@ -12,11 +12,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
-from .errors import InputError
+from .errors import InputError, shown
+from .files import load_yaml
 
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MAX_GRAVITY = 1e3  # [m/s^2] largest gravity magnitude accepted (about 100 g)
 
 
 def _array(values, shape):
@@ -235,8 +236,8 @@ def _circle(angles):
 
 def _check_gravity(g):
     g = float(g)
-    if not np.isfinite(g) or g < 0.0:
-        raise ValueError(f"gravity must be a finite magnitude >= 0 m/s^2, got {g}")
+    if not 0.0 <= g <= MAX_GRAVITY:
+        raise ValueError(f"gravity must be a magnitude in [0, {MAX_GRAVITY:g}] m/s^2, got {g}")
     return g
 
 
@@ -261,15 +262,33 @@ class _Reader:
                              file=self.path)
         if "source" not in node:
             raise InputError(f"parameter '{keys}' has no source", file=self.path)
+        value = node["value"]
+        if shape is None:
+            return _real(keys, value, self.path)
+        if not isinstance(value, list) or len(value) != shape[0]:
+            raise InputError(f"parameter '{keys}' must be a list of {shape[0]} numbers, got "
+                             f"{shown(value)}", file=self.path)
+        return _array([_real(keys, v, self.path) for v in value], shape)
+
+    def choice(self, keys, unit, allowed):
+        """A discrete parameter: exactly one of `allowed` (``1.9`` is not ``1``)."""
+        value = self.get(keys, unit)
+        if value not in allowed:
+            raise InputError(f"parameter '{keys}' must be one of "
+                             f"{', '.join(map(str, allowed))}, got {value:g}", file=self.path)
+        return allowed[allowed.index(value)]
+
+
+def _real(keys, value, path):
+    """`value` as a float if it is a finite real number (not a boolean, not a string)."""
+    if not isinstance(value, bool) and isinstance(value, int | float):
         try:
-            if shape is None:
-                value = float(node["value"])
-                if not np.isfinite(value):
-                    raise ValueError("not finite")
-                return value
-            return _array(node["value"], shape)
-        except (TypeError, ValueError) as exc:
-            raise InputError(f"parameter '{keys}': {exc}", file=self.path) from None
+            if np.isfinite(float(value)):
+                return float(value)
+        except OverflowError:  # an integer beyond float range
+            pass
+    raise InputError(f"parameter '{keys}' must be a finite number, got {shown(value)}",
+                     file=path)
 
 
 def _tripteron(r):
@@ -279,7 +298,7 @@ def _tripteron(r):
             axis=r.get(f"limbs.{name}.axis", "-", (3,)),
             b=r.get(f"limbs.{name}.b", "m", (3,)),
             c=r.get(f"limbs.{name}.c", "m", (3,)),
-            elbow_sign=int(r.get(f"limbs.{name}.elbow_sign", "-")),
+            elbow_sign=r.choice(f"limbs.{name}.elbow_sign", "-", (1, -1)),
         )
         for name in ("x", "y", "z")
     )
@@ -366,17 +385,12 @@ def load_params(name_or_path):
     path = Path(name_or_path)
     if str(name_or_path) in _BUILDERS:
         path = MODELS_DIR / f"{name_or_path}.yaml"
-    try:
-        data = yaml.safe_load(path.read_text())
-    except FileNotFoundError:
-        raise InputError("parameter file not found", file=path) from None
-    except yaml.YAMLError as exc:
-        line = getattr(getattr(exc, "problem_mark", None), "line", None)
-        raise InputError(f"malformed yaml: {getattr(exc, 'problem', exc)}", file=path,
-                         line=None if line is None else line + 1) from None
-    if not isinstance(data, dict) or data.get("mechanism") not in _BUILDERS:
+    data = load_yaml(path)
+    mechanism = data.get("mechanism") if isinstance(data, dict) else None
+    if not isinstance(mechanism, str) or mechanism not in _BUILDERS:
         raise InputError("parameter file must set mechanism: tripteron or rps", file=path)
     try:
-        return _BUILDERS[data["mechanism"]](_Reader(data, path))
-    except ValueError as exc:
+        with np.errstate(all="ignore"):  # every derived value is checked for finiteness
+            return _BUILDERS[mechanism](_Reader(data, path))
+    except (ValueError, TypeError, ArithmeticError) as exc:
         raise InputError(f"invalid parameters: {exc}", file=path) from None

@@ -1,27 +1,27 @@
 """Trajectory files (ARCHITECTURE.md section 4): TOML expressions in `t` or CSV samples.
 
-Both give a `Trajectory` of sample times and the three input coordinates with their first and
-second time derivatives: the Tripteron's end-effector position (X, Y, Z) [m] or the 3-RPS leg
-lengths (d1, d2, d3) [m].
+Both give a `Trajectory` of sample times and the input coordinates with their first and second
+time derivatives: the Tripteron's end-effector position (X, Y, Z) [m], the 3-RPS leg lengths
+(d1, d2, d3) [m], or the actuated joints of a mechanism folder (section 9), whose names the
+caller passes as `coordinates` (rad or m).
 """
 
 from __future__ import annotations
 
-import csv
 import math
 import re
 import tomllib
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import expr
+from . import expr, files
 from .columns import INPUTS
-from .errors import InputError
+from .errors import InputError, shown
+from .params import MAX_GRAVITY
 
-MAX_SAMPLES = 10_000_000
+MAX_SAMPLES = 200_000  # samples of one trajectory (before refine): the engines hold ~6 kB each
 _TOP_KEYS = {"mechanism", "description", "gravity", "time", "motion"}
 
 
@@ -30,12 +30,13 @@ class Trajectory:
     """Samples of the input coordinates.
 
     Attributes:
-        mechanism: ``"tripteron"`` or ``"rps"``.
-        names: The input names, ``("X", "Y", "Z")`` or ``("d1", "d2", "d3")``.
+        mechanism: ``"tripteron"``, ``"rps"`` or the name of a mechanism folder.
+        names: The input names, ``("X", "Y", "Z")``, ``("d1", "d2", "d3")`` or the folder's
+            actuated joints.
         t: Sample times [s], shape (N,), strictly increasing.
-        q: Inputs [m], shape (N, 3).
-        qd: First time derivatives [m/s], shape (N, 3).
-        qdd: Second time derivatives [m/s^2], shape (N, 3).
+        q: Inputs [m or rad], shape (N, n).
+        qd: First time derivatives [m/s or rad/s], shape (N, n).
+        qdd: Second time derivatives [m/s^2 or rad/s^2], shape (N, n).
         gravity: The file's gravity magnitude [m/s^2], or None to use the parameter file's.
         source: The file it came from ("" when built in code).
         name: The file's stem.
@@ -54,19 +55,25 @@ class Trajectory:
     description: str = ""
 
     @classmethod
-    def from_arrays(cls, mechanism, t, q, qd, qdd, *, gravity=None, name="arrays"):
-        """Build a trajectory from arrays (t (N,), q, qd, qdd (N, 3)), checking them."""
+    def from_arrays(cls, mechanism, t, q, qd, qdd, *, gravity=None, name="arrays", names=None):
+        """Build a trajectory from arrays (t (N,), q, qd, qdd (N, n)), checking them.
+
+        `names` is required for a mechanism other than ``"tripteron"`` or ``"rps"``.
+        """
+        if names is None:
+            if mechanism not in INPUTS:
+                raise InputError(f"unknown mechanism {mechanism!r}")
+            names = INPUTS[mechanism]
+        names = _coordinate_names(names)
         t = np.asarray(t, dtype=float).reshape(-1)
-        arrays = [np.asarray(a, dtype=float).reshape(t.size, 3) for a in (q, qd, qdd)]
-        if mechanism not in INPUTS:
-            raise InputError(f"unknown mechanism {mechanism!r}")
+        arrays = [np.asarray(a, dtype=float).reshape(t.size, len(names)) for a in (q, qd, qdd)]
         if t.size == 0:
             raise InputError("empty trajectory")
         if not all(np.isfinite(a).all() for a in [t, *arrays]):
             raise InputError("trajectory holds non-finite values")
         if np.any(np.diff(t) <= 0):
             raise InputError("time is not strictly increasing")
-        return cls(mechanism, INPUTS[mechanism], t, *arrays, gravity=gravity, name=name)
+        return cls(mechanism, names, t, *arrays, gravity=gravity, name=name)
 
     def __len__(self):
         return self.t.size
@@ -76,13 +83,49 @@ class Trajectory:
         return params.gravity if self.gravity is None else self.gravity
 
 
-def load_trajectory(path, mechanism=None, *, refine=1):
+def _coordinate_names(names):
+    """The coordinate names as a tuple: strings, unique, not clashing with t or derivatives."""
+    if isinstance(names, str) or not all(isinstance(n, str) and n for n in names):
+        raise InputError(f"coordinate names must be non-empty strings, got {names!r}")
+    names = tuple(names)
+    columns = ["t", *names, *(n + "d" for n in names), *(n + "dd" for n in names)]
+    if not names or len(set(columns)) != len(columns):
+        raise InputError(f"coordinate names {', '.join(names)} are empty or clash with each "
+                         "other's derivative columns (<name>d, <name>dd) or with t")
+    return names
+
+
+def peek_mechanism(path):
+    """The mechanism a trajectory file names, without loading it.
+
+    Args:
+        path: a trajectory file.
+
+    Returns:
+        The TOML's ``mechanism`` value as written (``"tripteron"``, a catalogue name or a folder
+        path, relative to the TOML file's folder), or None for a CSV or a TOML without it.
+
+    Raises:
+        InputError: unreadable or malformed TOML, or a ``mechanism`` that is not a string.
+    """
+    path = Path(path)
+    if path.suffix.lower() != ".toml":
+        return None
+    text = files.read_text(path)
+    return _mechanism_value(_parse_toml(path, text), text, path)
+
+
+def load_trajectory(path, mechanism=None, *, coordinates=None, refine=1):
     """Read a trajectory file.
 
     Args:
         path: A ``.toml`` (expressions) or ``.csv`` (samples) file.
-        mechanism: ``"tripteron"`` or ``"rps"``; required to disagree with nothing: a TOML
-            ``mechanism`` or a CSV's columns that say otherwise is an error.
+        mechanism: ``"tripteron"`` or ``"rps"``, or None to take it from the file (a TOML's
+            ``mechanism``, a CSV's columns); a file that says otherwise is an error. With
+            `coordinates`: the name recorded in the trajectory (None: the TOML's value).
+        coordinates: for a mechanism folder (section 9), its actuated joints in column order;
+            the TOML's motion keys and the CSV's columns are these names. The file's own
+            ``mechanism`` is then not checked here: the caller resolved it (`peek_mechanism`).
         refine: TOML only, a power of two: sample at ``step / refine`` over the same span
             (the harness's RK4 needs the half-step grid: ``refine=2`` gives every sample of
             ``refine=1``, bit for bit, and the mid-points).
@@ -94,97 +137,142 @@ def load_trajectory(path, mechanism=None, *, refine=1):
         InputError: naming the file, and the line or sample time where known.
     """
     path = Path(path)
-    if mechanism is not None and mechanism not in INPUTS:
+    if refine < 1 or refine & (refine - 1):
+        raise ValueError(f"refine must be a power of two, got {refine}")
+    if coordinates is not None:
+        coordinates = _coordinate_names(coordinates)
+    elif mechanism is not None and mechanism not in INPUTS:
         raise InputError(f"unknown mechanism {mechanism!r} (tripteron or rps)", file=path)
-    if not path.is_file():
-        raise InputError("no such file", file=path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read: {exc}", file=path) from None
     suffix = path.suffix.lower()
     if suffix == ".toml":
-        return _load_toml(path, text, mechanism, refine)
+        text = files.read_text(path)
+        return _load_toml(path, text, mechanism, coordinates, refine)
     if suffix == ".csv":
-        return _load_csv(path, text, mechanism)
+        from .trajectory_csv import load_csv
+
+        return load_csv(path, mechanism, coordinates)
+    files.open_regular(path, files.MAX_CSV_BYTES).close()  # a missing file is named as such
     raise InputError("unknown trajectory format (expected .toml or .csv)", file=path)
 
 
 def _key_line(text, key):
     """1-based line where `key = ...` is written, or None."""
+    pattern = re.compile(rf"^\s*[\"']?{re.escape(key)}[\"']?\s*=")
     for i, line in enumerate(text.splitlines(), start=1):
-        if re.match(rf"^\s*[\"']?{re.escape(key)}[\"']?\s*=", line):
+        if pattern.match(line):
             return i
     return None
 
 
 def _number(value, what, path, line):
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(f"{what} must be a finite number, got {value!r}", file=path, line=line)
-    return float(value)
+    if not isinstance(value, bool) and isinstance(value, int | float):
+        try:
+            if math.isfinite(value):
+                return float(value)
+        except OverflowError:  # an integer beyond float range
+            pass
+    raise InputError(f"{what} must be a finite number, got {shown(value)}", file=path, line=line)
 
 
-def _load_toml(path, text, mechanism, refine=1):
+def _parse_toml(path, text):
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"\(at line (\d+)", str(exc))
         raise InputError(f"malformed TOML: {str(exc).split(' (at')[0]}", file=path,
                          line=int(m.group(1)) if m else None) from None
+    except ValueError as exc:  # an integer of more than 4300 digits
+        raise InputError(f"malformed TOML: {exc}", file=path) from None
+    except RecursionError:
+        raise InputError("malformed TOML: arrays or tables nested too deeply", file=path) from None
+
+
+def _mechanism_value(data, text, path):
+    value = data.get("mechanism")
+    if value is not None and (not isinstance(value, str) or not value.strip()):
+        raise InputError(f"mechanism must be a name or a folder path (a string), got "
+                         f"{shown(value)}", file=path, line=_key_line(text, "mechanism"))
+    return value
+
+
+def _load_toml(path, text, mechanism, coordinates, refine):
+    data = _parse_toml(path, text)
     for key in data:
         if key not in _TOP_KEYS:
             raise InputError(f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})",
                              file=path, line=_key_line(text, key))
-    file_mech = data.get("mechanism")
-    if file_mech is not None and file_mech not in INPUTS:
-        raise InputError(f"unknown mechanism {file_mech!r} (tripteron or rps)", file=path,
-                         line=_key_line(text, "mechanism"))
-    if file_mech is not None and mechanism is not None and file_mech != mechanism:
-        raise InputError(f"file is for mechanism {file_mech!r}, not {mechanism!r}", file=path,
-                         line=_key_line(text, "mechanism"))
-    mech = file_mech or mechanism
-    if mech is None:
-        raise InputError("no mechanism: set mechanism = \"tripteron\" or \"rps\"", file=path)
+    file_mech = _mechanism_value(data, text, path)
+    if coordinates is not None:
+        mech, names = mechanism if mechanism is not None else (file_mech or ""), coordinates
+    else:
+        mech = _builtin_mechanism(path, text, file_mech, mechanism)
+        names = INPUTS[mech]
     gravity = data.get("gravity")
     if gravity is not None:
-        gravity = _number(gravity, "gravity", path, _key_line(text, "gravity"))
-        if gravity < 0:
-            raise InputError("gravity is a magnitude and must be >= 0 m/s^2", file=path,
-                             line=_key_line(text, "gravity"))
+        line = _key_line(text, "gravity")
+        gravity = _number(gravity, "gravity", path, line)
+        if not 0.0 <= gravity <= MAX_GRAVITY:
+            raise InputError(f"gravity is a magnitude in m/s^2 and must lie in [0, {MAX_GRAVITY:g}]"
+                             f", got {gravity:g}", file=path, line=line)
+    description = data.get("description", "")
+    if not isinstance(description, str):
+        raise InputError("description must be a string", file=path,
+                         line=_key_line(text, "description"))
     t = _time_grid(path, text, data.get("time"), refine)
     motion = data.get("motion")
     if not isinstance(motion, dict):
-        raise InputError("missing [motion] table", file=path)
-    names = INPUTS[mech]
+        raise InputError("missing [motion] table" if motion is None else "motion must be a table",
+                         file=path, line=_key_line(text, "motion"))
     for key in motion:
         if key not in names:
             raise InputError(f"unknown motion key {key!r} for {mech} (expected {', '.join(names)})",
                              file=path, line=_key_line(text, key))
-    q, qd, qdd = (np.empty((t.size, 3)) for _ in range(3))
+    levels = [np.empty((t.size, len(names))) for _ in range(3)]
     for j, name in enumerate(names):
         if name not in motion:
             raise InputError(f"missing motion expression {name!r}", file=path)
-        line = _key_line(text, name)
-        try:
-            parsed = expr.parse(motion[name])
-        except expr.ExpressionError as exc:
-            raise InputError(f"{name}: {exc}", file=path, line=line) from None
-        levels = expr.evaluate_with_derivatives(parsed, t)
-        for arr, values, what in zip((q, qd, qdd), levels, ("value", "first derivative",
-                                                             "second derivative"), strict=True):
-            bad = ~np.isfinite(values)
-            if bad.any():
-                raise InputError(f"{name}: {what} is not finite", file=path, line=line,
-                                 t=float(t[np.argmax(bad)]))
+        for arr, values in zip(levels, _motion(path, text, name, motion[name], t), strict=True):
             arr[:, j] = values
-    return Trajectory(mech, names, t, q, qd, qdd, gravity=gravity, source=str(path),
-                      name=path.stem, description=str(data.get("description", "")))
+    return Trajectory(mech, names, t, *levels, gravity=gravity, source=str(path),
+                      name=path.stem, description=description)
+
+
+def _builtin_mechanism(path, text, file_mech, mechanism):
+    line = _key_line(text, "mechanism")
+    if file_mech is not None and file_mech not in INPUTS:
+        raise InputError(f"unknown mechanism {file_mech!r} (tripteron or rps; a mechanism "
+                         "folder is run through its folder)", file=path, line=line)
+    if file_mech is not None and mechanism is not None and file_mech != mechanism:
+        raise InputError(f"file is for mechanism {file_mech!r}, not {mechanism!r}", file=path,
+                         line=line)
+    mech = file_mech or mechanism
+    if mech is None:
+        raise InputError("no mechanism: set mechanism = \"tripteron\" or \"rps\"", file=path)
+    return mech
+
+
+def _motion(path, text, name, source, t):
+    """Value, first and second derivative of one motion expression at the times `t`."""
+    line = _key_line(text, name)
+    try:
+        levels = expr.evaluate_with_derivatives(expr.parse(source), t)
+    except expr.ExpressionError as exc:
+        raise InputError(f"{name}: {exc}", file=path, line=line,
+                         t=float(t[0]) if exc.everywhere else None) from None
+    for values, what in zip(levels, ("value", "first derivative", "second derivative"),
+                            strict=True):
+        bad = ~np.isfinite(values)
+        if bad.any():
+            raise InputError(f"{name}: {what} is not finite or not real", file=path, line=line,
+                             t=float(t[np.argmax(bad)]))
+    return levels
 
 
 def _time_grid(path, text, table, refine=1):
     """t_k = start + k step while t_k <= stop + 1e-9 step (computed, not accumulated)."""
     if not isinstance(table, dict):
-        raise InputError("missing [time] table", file=path)
+        raise InputError("missing [time] table" if table is None else "time must be a table",
+                         file=path, line=_key_line(text, "time"))
     vals = {}
     for key in ("start", "stop", "step"):
         if key not in table:
@@ -200,82 +288,18 @@ def _time_grid(path, text, table, refine=1):
     if stop < start:
         raise InputError(f"time.stop {stop} s is before time.start {start} s", file=path,
                          line=_key_line(text, "stop"))
-    n = (math.floor((stop - start) / step + 1e-9)) * refine + 1
-    if n > MAX_SAMPLES:
-        raise InputError(f"{n} samples exceed the limit of {MAX_SAMPLES}", file=path)
+    with np.errstate(over="ignore"):
+        intervals = (stop - start) / step + 1e-9  # inf when the span overflows
+    if not intervals < MAX_SAMPLES:
+        shown = f"{math.floor(intervals) + 1}" if math.isfinite(intervals) else "too many"
+        raise InputError(f"{shown} samples: more than the limit of {MAX_SAMPLES} (the engines "
+                         f"hold about 6 kB per sample, {MAX_SAMPLES * 6e-6:.1f} GB at the limit); "
+                         "use a larger step or a shorter span", file=path,
+                         line=_key_line(text, "step"))
+    n = math.floor(intervals) * refine + 1
     # refine a power of two: step / refine is exact, so every coarse sample is bit-identical
-    return start + np.arange(n) * (step / refine)
-
-
-def _load_csv(path, text, mechanism):
-    rows = list(csv.reader(text.splitlines()))
-    if not rows or not any(cell.strip() for cell in rows[0]):
-        raise InputError("empty file: expected a header row", file=path, line=1)
-    header = [cell.strip() for cell in rows[0]]
-    if len(set(header)) != len(header):
-        raise InputError("duplicate column in the header", file=path, line=1)
-    inferred = [m for m, names in INPUTS.items() if set(names) & set(header)]
-    mech = mechanism or (inferred[0] if len(inferred) == 1 else None)
-    if mech is None:
-        raise InputError("cannot tell the mechanism from the columns (need X, Y, Z or d1, d2, d3)",
-                         file=path, line=1)
-    names = INPUTS[mech]
-    groups = {"q": list(names), "qd": [n + "d" for n in names], "qdd": [n + "dd" for n in names]}
-    allowed = {"t", *groups["q"], *groups["qd"], *groups["qdd"]}
-    for col in header:
-        if col not in allowed:
-            raise InputError(f"unknown column {col!r} for {mech}", file=path, line=1)
-    for col in ["t", *names]:
-        if col not in header:
-            raise InputError(f"missing column {col!r}", file=path, line=1)
-    for level in ("qd", "qdd"):
-        present = [c for c in groups[level] if c in header]
-        if present and len(present) != 3:
-            missing = [c for c in groups[level] if c not in header]
-            raise InputError(f"partial derivative group: missing {', '.join(missing)}",
-                             file=path, line=1)
-    body = [(i, r) for i, r in enumerate(rows[1:], start=2) if any(c.strip() for c in r)]
-    if not body:
-        raise InputError("no samples after the header", file=path, line=1)
-    data = np.empty((len(body), len(header)))
-    for k, (line, row) in enumerate(body):
-        if len(row) != len(header):
-            raise InputError(f"expected {len(header)} cells, got {len(row)}", file=path, line=line)
-        for j, cell in enumerate(row):
-            try:
-                value = float(cell)
-            except ValueError:
-                raise InputError(f"column {header[j]!r}: {cell.strip()!r} is not a number",
-                                 file=path, line=line) from None
-            if not math.isfinite(value):
-                raise InputError(f"column {header[j]!r}: {cell.strip()!r} is not finite",
-                                 file=path, line=line)
-            data[k, j] = value
-    col = {name: data[:, j] for j, name in enumerate(header)}
-    t = col["t"]
-    bad = np.flatnonzero(np.diff(t) <= 0)
-    if bad.size:
-        line = body[bad[0] + 1][0]
-        raise InputError(f"time is not strictly increasing (t={t[bad[0] + 1]:.9g} s after "
-                         f"{t[bad[0]]:.9g} s)", file=path, line=line)
-    q = np.stack([col[c] for c in groups["q"]], axis=1)
-    levels = {}
-    missing = [lv for lv in ("qd", "qdd") if groups[lv][0] not in col]
-    if missing:
-        if t.size < 6:
-            raise InputError(f"{t.size} samples: at least 6 are needed to fit the missing "
-                             "derivatives with a quintic spline", file=path)
-        from scipy.interpolate import make_interp_spline
-
-        spline = make_interp_spline(t, q, k=5, axis=0)
-        warnings.warn(f"{path}: {' and '.join(_LEVEL_NAMES[lv] for lv in missing)} not given; "
-                      "computed from a quintic spline fitted to the positions", stacklevel=2)
-        levels = {"qd": spline(t, 1), "qdd": spline(t, 2)}
-    for lv in ("qd", "qdd"):
-        if lv not in missing:
-            levels[lv] = np.stack([col[c] for c in groups[lv]], axis=1)
-    return Trajectory(mech, names, t, q, levels["qd"], levels["qdd"], gravity=None,
-                      source=str(path), name=path.stem)
-
-
-_LEVEL_NAMES = {"qd": "first derivatives", "qdd": "second derivatives"}
+    t = start + np.arange(n) * (step / refine)
+    if not np.isfinite(t[-1]) or np.any(np.diff(t) <= 0):
+        raise InputError(f"time.step {step:g} s is too small for times near {start:g} s: samples "
+                         "coincide in double precision", file=path, line=_key_line(text, "step"))
+    return t
