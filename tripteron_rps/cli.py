@@ -6,11 +6,10 @@ import argparse
 import os
 import sys
 import tempfile
-import warnings
 from pathlib import Path
 
 from .api import MODELS, VARIANTS, solve
-from .errors import TripteronRpsError
+from .errors import TripteronRpsError, install_warning_lines, one_line
 from .params import load_params
 from .trajectory import load_trajectory
 
@@ -29,8 +28,15 @@ def write_csv_atomic(table, out):
         raise
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one ``error: MESSAGE`` line and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {' '.join(message.split())}\n")
+
+
 def _parser():
-    parser = argparse.ArgumentParser(prog="tripteron-rps", description=__doc__)
+    parser = _Parser(prog="tripteron-rps", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="inverse dynamics of one trajectory with one model")
     p.add_argument("mechanism", choices=("tripteron", "rps"))
@@ -60,14 +66,10 @@ def engine_report(params, traj, model, variant):
             f"closure residual <= {rep['residual'].max():.1e}")
 
 
-def _warning_line(message, category, filename, lineno, file=None, line=None):
-    print(f"warning: {message}", file=sys.stderr)
-
-
 def main(argv=None):
     """Run the command line; returns the exit status (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
-    warnings.showwarning = _warning_line
+    install_warning_lines(context=args.trajectory)
     try:
         params = load_params(args.params or args.mechanism)
         if params.mechanism != args.mechanism:
@@ -84,6 +86,10 @@ def main(argv=None):
         return 2
     except OSError as exc:
         print(f"error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (ValueError, ArithmeticError, RecursionError, MemoryError) as exc:
+        # a library's own error on input it cannot handle (numpy, scipy, sympy, the engines)
+        print(f"error: {args.trajectory}: {one_line(exc)}", file=sys.stderr)
         return 2
     return 0
 

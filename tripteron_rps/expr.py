@@ -149,7 +149,7 @@ def _check_node(node):
     elif isinstance(node, ast.Call):
         name = node.func.id if isinstance(node.func, ast.Name) else None
         if name not in _FUNCTIONS:
-            shown = name if name is not None else _short(ast.unparse(node.func))
+            shown = name if name is not None else ast.unparse(node.func)[:60]
             raise ExpressionError(
                 f"unknown function {shown!r} (allowed: {', '.join(sorted(_FUNCTIONS))})")
         if node.keywords or len(node.args) != 1:

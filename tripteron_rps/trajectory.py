@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import expr, files
+from . import files
 from .columns import INPUTS
 from .errors import InputError, shown
 from .params import MAX_GRAVITY
@@ -253,6 +253,8 @@ def _builtin_mechanism(path, text, file_mech, mechanism):
 
 def _motion(path, text, name, source, t):
     """Value, first and second derivative of one motion expression at the times `t`."""
+    from . import expr  # sympy: imported only for expressions
+
     line = _key_line(text, name)
     try:
         levels = expr.evaluate_with_derivatives(expr.parse(source), t)

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import array
 import csv
-import math
 import re
 import warnings
 
@@ -97,20 +96,30 @@ def _read(path, reader, mechanism, coordinates):
     kept, levels = _columns(path, header, mech, names, coordinates is not None)
     index = [header.index(c) for c in kept]
     values, lines = array.array("d"), array.array("q")
+    width = len(header)
     for row in reader:
-        if not any(cell.strip() for cell in row):
+        if not row or len(row) == 1 and not row[0].strip():  # a blank line
             continue
-        line = reader.line_num
-        if len(row) != len(header):
-            raise InputError(f"expected {len(header)} cells, got {len(row)}", file=path, line=line)
+        if len(row) != width:
+            raise InputError(f"expected {width} cells, got {len(row)}", file=path,
+                             line=reader.line_num)
         if len(lines) == MAX_SAMPLES:
-            raise InputError(f"more than the limit of {MAX_SAMPLES} samples", file=path, line=line)
-        for j in index:
-            values.append(_cell(path, line, header[j], row[j]))
-        lines.append(line)
+            raise InputError(f"more than the limit of {MAX_SAMPLES} samples", file=path,
+                             line=reader.line_num)
+        try:
+            values.extend([float(row[j]) for j in index])
+        except ValueError:
+            for j in index:
+                _number(path, reader.line_num, header[j], row[j])
+        lines.append(reader.line_num)
     if not lines:
         raise InputError("no samples after the header", file=path, line=1)
     data = np.frombuffer(values, dtype=float).reshape(len(lines), len(kept)).copy()
+    finite = np.isfinite(data)
+    if not finite.all():
+        k, j = np.argwhere(~finite)[0]
+        raise InputError(f"column {kept[j]!r}: {str(data[k, j])!r} is not finite", file=path,
+                         line=lines[k])
     t = data[:, 0]
     gaps = np.diff(t)
     bad = np.flatnonzero(gaps < MIN_SPACING)
@@ -129,17 +138,14 @@ def _read(path, reader, mechanism, coordinates):
                       source=str(path), name=path.stem)
 
 
-def _cell(path, line, column, cell):
+def _number(path, line, column, cell):
+    """Raise the error for a cell that is not a number."""
     try:
-        value = float(cell)
+        float(cell)
     except ValueError:
         shown = cell.strip() if len(cell) <= 40 else cell.strip()[:40] + "..."
         raise InputError(f"column {column!r}: {shown!r} is not a number", file=path,
                          line=line) from None
-    if not math.isfinite(value):
-        raise InputError(f"column {column!r}: {cell.strip()[:40]!r} is not finite", file=path,
-                         line=line)
-    return value
 
 
 def _spline_derivatives(path, t, q, lines, missing):
