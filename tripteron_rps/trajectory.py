@@ -261,12 +261,12 @@ def _motion(path, text, name, source, t):
     except expr.ExpressionError as exc:
         raise InputError(f"{name}: {exc}", file=path, line=line,
                          t=float(t[0]) if exc.everywhere else None) from None
-    for values, what in zip(levels, ("value", "first derivative", "second derivative"),
-                            strict=True):
-        bad = ~np.isfinite(values)
-        if bad.any():
-            raise InputError(f"{name}: {what} is not finite or not real", file=path, line=line,
-                             t=float(t[np.argmax(bad)]))
+    bad = ~np.isfinite(np.stack(levels))  # (level, sample)
+    if bad.any():
+        k = int(np.argmax(bad.any(axis=0)))  # the first bad sample, then its first bad level
+        what = ("value", "first derivative", "second derivative")[int(np.argmax(bad[:, k]))]
+        raise InputError(f"{name}: {what} is not finite or not real", file=path, line=line,
+                         t=float(t[k]))
     return levels
 
 
