@@ -267,5 +267,10 @@ def test_generic_coordinates_toml_and_csv(tmp_path):
     with pytest.raises(InputError, match="partial derivative group: missing mot2dd"):
         load_trajectory(_write(tmp_path / "p.csv", "t,mot1,mot2,mot1dd\n0,1,2,3\n"),
                         coordinates=["mot1", "mot2"])
+    folder = tmp_path.parent / "models" / "five_bar"
+    assert load_trajectory(toml, "five_bar", coordinates=["mot1", "mot2"], folder=folder).t.size
+    assert load_trajectory(toml, "5bar", coordinates=["mot1", "mot2"], folder=folder).t.size
+    with pytest.raises(InputError, match="five.toml:1: file is for mechanism '../models/five_bar'"):
+        load_trajectory(toml, "5bar", coordinates=["mot1", "mot2"], folder=tmp_path)
     with pytest.raises(InputError, match="clash"):
         load_trajectory(toml, coordinates=["a", "ad"])

@@ -192,9 +192,20 @@ def load_yaml(path, limit=MAX_TEXT_BYTES):
     Raises:
         InputError: as `read_text`, or malformed YAML (its line named).
     """
+    return load_yaml_with_lines(path, limit)[0]
+
+
+def load_yaml_with_lines(path, limit=MAX_TEXT_BYTES):
+    """Like `load_yaml`, with the 1-based line of each top-level key (for messages).
+
+    Returns:
+        ``(document, {key: line})``; the dict is empty unless the document is a mapping.
+    """
     text = read_text(path, limit)
+    loader = _SafeLoader(text)
     try:
-        return yaml.load(text, Loader=_SafeLoader)  # noqa: S506 (a SafeLoader subclass)
+        node = loader.get_single_node()
+        data = None if node is None else loader.construct_document(node)
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         problem = getattr(exc, "problem", None) or str(exc)
@@ -203,3 +214,10 @@ def load_yaml(path, limit=MAX_TEXT_BYTES):
     except (ValueError, RecursionError) as exc:  # e.g. an integer of more than 4300 digits
         raise InputError(f"malformed YAML: {' '.join(str(exc).split())[:200]}",
                          file=path) from None
+    finally:
+        loader.dispose()
+    lines = {}
+    if isinstance(node, yaml.MappingNode):
+        lines = {k.value: k.start_mark.line + 1 for k, _ in node.value
+                 if isinstance(k, yaml.ScalarNode)}
+    return data, lines

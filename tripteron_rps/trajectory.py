@@ -115,7 +115,7 @@ def peek_mechanism(path):
     return _mechanism_value(_parse_toml(path, text), text, path)
 
 
-def load_trajectory(path, mechanism=None, *, coordinates=None, refine=1):
+def load_trajectory(path, mechanism=None, *, coordinates=None, folder=None, refine=1):
     """Read a trajectory file.
 
     Args:
@@ -124,8 +124,10 @@ def load_trajectory(path, mechanism=None, *, coordinates=None, refine=1):
             ``mechanism``, a CSV's columns); a file that says otherwise is an error. With
             `coordinates`: the name recorded in the trajectory (None: the TOML's value).
         coordinates: for a mechanism folder (section 9), its actuated joints in column order;
-            the TOML's motion keys and the CSV's columns are these names. The file's own
-            ``mechanism`` is then not checked here: the caller resolved it (`peek_mechanism`).
+            the TOML's motion keys and the CSV's columns are these names.
+        folder: with `coordinates`, the mechanism's folder: a TOML ``mechanism`` must then be
+            `mechanism` or a path to this folder (relative to the TOML file's folder). None:
+            the TOML's ``mechanism`` is not checked (the caller resolved it, `peek_mechanism`).
         refine: TOML only, a power of two: sample at ``step / refine`` over the same span
             (the harness's RK4 needs the half-step grid: ``refine=2`` gives every sample of
             ``refine=1``, bit for bit, and the mid-points).
@@ -146,7 +148,7 @@ def load_trajectory(path, mechanism=None, *, coordinates=None, refine=1):
     suffix = path.suffix.lower()
     if suffix == ".toml":
         text = files.read_text(path)
-        return _load_toml(path, text, mechanism, coordinates, refine)
+        return _load_toml(path, text, mechanism, (coordinates, folder), refine)
     if suffix == ".csv":
         from .trajectory_csv import load_csv
 
@@ -195,8 +197,9 @@ def _mechanism_value(data, text, path):
     return value
 
 
-def _load_toml(path, text, mechanism, coordinates, refine):
+def _load_toml(path, text, mechanism, generic, refine):
     data = _parse_toml(path, text)
+    coordinates, folder = generic
     for key in data:
         if key not in _TOP_KEYS:
             raise InputError(f"unknown key {key!r} (allowed: {', '.join(sorted(_TOP_KEYS))})",
@@ -204,6 +207,10 @@ def _load_toml(path, text, mechanism, coordinates, refine):
     file_mech = _mechanism_value(data, text, path)
     if coordinates is not None:
         mech, names = mechanism if mechanism is not None else (file_mech or ""), coordinates
+        if folder is not None and file_mech not in (None, mechanism) and \
+                not _same_folder(path.parent / file_mech, folder):
+            raise InputError(f"file is for mechanism {file_mech!r}, not {mechanism!r} "
+                             f"({folder})", file=path, line=_key_line(text, "mechanism"))
     else:
         mech = _builtin_mechanism(path, text, file_mech, mechanism)
         names = INPUTS[mech]
@@ -235,6 +242,13 @@ def _load_toml(path, text, mechanism, coordinates, refine):
             arr[:, j] = values
     return Trajectory(mech, names, t, *levels, gravity=gravity, source=str(path),
                       name=path.stem, description=description)
+
+
+def _same_folder(a, b):
+    try:
+        return Path(a).resolve() == Path(b).resolve()
+    except (OSError, ValueError):  # e.g. a NUL character in the name
+        return False
 
 
 def _builtin_mechanism(path, text, file_mech, mechanism):
