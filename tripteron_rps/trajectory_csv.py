@@ -32,7 +32,10 @@ def load_csv(path, mechanism, coordinates):
     try:
         return _read(path, reader, mechanism, coordinates)
     except csv.Error as exc:
-        raise InputError(f"malformed CSV: {exc}", file=path, line=reader.line_num) from None
+        message = str(exc)
+        if "new-line character" in message:  # a bare CR, the old Mac line end
+            message = "a line end (CR) inside an unquoted field; line ends must be LF or CRLF"
+        raise InputError(f"malformed CSV: {message}", file=path, line=reader.line_num) from None
 
 
 def _mechanism(path, header, mechanism, coordinates):
@@ -127,7 +130,7 @@ def _read(path, reader, mechanism, coordinates):
         k = bad[0] + 1
         what = ("time is not strictly increasing" if gaps[k - 1] <= 0 else
                 f"samples closer than {MIN_SPACING:g} s")
-        raise InputError(f"{what} (t={t[k]:.17g} s after {t[k - 1]:.17g} s)", file=path,
+        raise InputError(f"{what} (t={float(t[k])!r} s after {float(t[k - 1])!r} s)", file=path,
                          line=lines[k])
     n = len(names)
     arrays = {lv: data[:, 1 + i * n:1 + (i + 1) * n] for i, lv in enumerate(levels)}
