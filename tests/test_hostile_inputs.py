@@ -274,3 +274,18 @@ def test_generic_coordinates_toml_and_csv(tmp_path):
         load_trajectory(toml, "5bar", coordinates=["mot1", "mot2"], folder=tmp_path)
     with pytest.raises(InputError, match="clash"):
         load_trajectory(toml, coordinates=["a", "ad"])
+
+
+def test_streamed_reader_locates_bad_bytes_across_chunks(tmp_path, monkeypatch):
+    """With 7-byte chunks, characters split between chunks decode, and a bad byte is named by
+    its offset from the start of the file and its line."""
+    from tripteron_rps import files
+
+    monkeypatch.setattr(files, "_CHUNK", 7)
+    good = _write(tmp_path / "u.csv", "\ufefft,\u00e9X\r\nline2 \u20ac\u20ac\n")
+    assert list(files.iter_lines(good)) == ["t,\u00e9X\r\n", "line2 \u20ac\u20ac\n"]
+    data = b"abc\nd\xc3\xa9f\nghijklmnop\nqr\xffs\n"
+    with pytest.raises(InputError, match="v.csv:4: .* 0xff at byte offset 22"):
+        list(files.iter_lines(_write(tmp_path / "v.csv", data)))
+    with pytest.raises(InputError, match="w.csv:2: .* 0xc3 at byte offset 5"):
+        list(files.iter_lines(_write(tmp_path / "w.csv", b"abc\nd\xc3")))

@@ -14,6 +14,7 @@ taken), so no expression can make sympy run or allocate without bound.
 from __future__ import annotations
 
 import ast
+import warnings
 
 import numpy as np
 import sympy
@@ -70,7 +71,9 @@ def parse(text):
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression longer than {MAX_LENGTH} characters")
     try:
-        tree = ast.parse(text.strip(), mode="eval")
+        with warnings.catch_warnings():  # e.g. "invalid decimal literal": the error says it
+            warnings.simplefilter("ignore", SyntaxWarning)
+            tree = ast.parse(text.strip(), mode="eval")
     except SyntaxError as exc:
         raise ExpressionError(f"syntax error in {_short(text)}: {exc.msg}") from None
     except (ValueError, RecursionError, MemoryError) as exc:
