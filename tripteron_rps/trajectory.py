@@ -21,7 +21,7 @@ from .columns import INPUTS
 from .errors import InputError, shown
 from .params import MAX_GRAVITY
 
-MAX_SAMPLES = 200_000  # samples of one trajectory (before refine): the engines hold ~6 kB each
+MAX_SAMPLES = 200_000  # samples of one trajectory (before refine): the engines hold ~5 kB each
 _TOP_KEYS = {"mechanism", "description", "gravity", "time", "motion"}
 
 
@@ -61,7 +61,7 @@ class Trajectory:
         `names` is required for a mechanism other than ``"tripteron"`` or ``"rps"``.
         """
         if names is None:
-            if mechanism not in INPUTS:
+            if not isinstance(mechanism, str) or mechanism not in INPUTS:
                 raise InputError(f"unknown mechanism {mechanism!r}")
             names = INPUTS[mechanism]
         names = _coordinate_names(names)
@@ -143,7 +143,7 @@ def load_trajectory(path, mechanism=None, *, coordinates=None, folder=None, refi
         raise ValueError(f"refine must be a power of two, got {refine}")
     if coordinates is not None:
         coordinates = _coordinate_names(coordinates)
-    elif mechanism is not None and mechanism not in INPUTS:
+    elif mechanism is not None and (not isinstance(mechanism, str) or mechanism not in INPUTS):
         raise InputError(f"unknown mechanism {mechanism!r} (tripteron or rps)", file=path)
     suffix = path.suffix.lower()
     if suffix == ".toml":
@@ -309,7 +309,7 @@ def _time_grid(path, text, table, refine=1):
     if not intervals < MAX_SAMPLES:
         shown = f"{math.floor(intervals) + 1}" if math.isfinite(intervals) else "too many"
         raise InputError(f"{shown} samples: more than the limit of {MAX_SAMPLES} (the engines "
-                         f"hold about 6 kB per sample, {MAX_SAMPLES * 6e-6:.1f} GB at the limit); "
+                         f"hold about 5 kB per sample, {MAX_SAMPLES * 5e-6:.1f} GB at the limit); "
                          "use a larger step or a shorter span", file=path,
                          line=_key_line(text, "step"))
     n = math.floor(intervals) * refine + 1
