@@ -63,8 +63,9 @@ def _columns(path, header, mech, names, generic):
     for col in header:
         if col not in allowed:
             if not _is_output(col, mech, names, generic):
+                hint = "; cells are separated by commas" if ";" in col or "\t" in col else ""
                 raise InputError(f"unknown column {col!r} for {mech or 'these coordinates'} "
-                                 f"(expected t, {', '.join(names)} and their derivatives)",
+                                 f"(expected t, {', '.join(names)} and their derivatives{hint})",
                                  file=path, line=1)
             ignored.append(col)
     for col in ["t", *names]:
