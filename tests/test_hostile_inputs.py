@@ -289,3 +289,24 @@ def test_streamed_reader_locates_bad_bytes_across_chunks(tmp_path, monkeypatch):
         list(files.iter_lines(_write(tmp_path / "v.csv", data)))
     with pytest.raises(InputError, match="w.csv:2: .* 0xc3 at byte offset 5"):
         list(files.iter_lines(_write(tmp_path / "w.csv", b"abc\nd\xc3")))
+
+
+def test_yaml_numbers_in_exponent_form_are_numbers(tmp_path):
+    """A plain ``2e0`` is the number 2 (YAML 1.2; PyYAML alone reads it as text), a quoted one
+    stays a string and is refused."""
+    from tripteron_rps import load_params
+
+    plain = load_params(_params(tmp_path, "mass: {value: 2.0", "mass: {value: 2e0"))
+    assert plain.upper.mass == 2.0
+    with pytest.raises(InputError, match="got '2e0'"):
+        load_params(_params(tmp_path, "mass: {value: 2.0", 'mass: {value: "2e0"'))
+
+
+def test_from_arrays_with_coordinate_names():
+    from tripteron_rps import Trajectory
+
+    traj = Trajectory.from_arrays("five_bar", [0.0, 0.1], [[1, 2], [3, 4]], [[0, 0]] * 2,
+                                  [[0, 0]] * 2, names=("mot1", "mot2"))
+    assert traj.q.shape == (2, 2) and traj.names == ("mot1", "mot2")
+    with pytest.raises(InputError, match="unknown mechanism"):
+        Trajectory.from_arrays(["x"], [0.0], [[1, 2, 3]], [[0, 0, 0]], [[0, 0, 0]])
