@@ -10,11 +10,10 @@ import argparse
 import os
 import sys
 import tempfile
-import warnings
 from pathlib import Path
 
 from .choices import MODELS, VARIANTS
-from .errors import TripteronRpsError
+from .errors import TripteronRpsError, install_warning_lines, one_line
 
 FULL_PRECISION = 17  # significant digits of %.17g: every float64 reads back bit-identical
 
@@ -41,6 +40,13 @@ def write_csv_atomic(table, out, precision=FULL_PRECISION):
         raise
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors as one ``error: MESSAGE`` line and exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"error: {self.prog}: {' '.join(message.split())}\n")
+
+
 def _precision(text):
     """The type of --precision: significant digits, 1 to 17."""
     try:
@@ -53,7 +59,7 @@ def _precision(text):
 
 
 def _parser():
-    parser = argparse.ArgumentParser(prog="tripteron-rps", description=__doc__.split("\n")[0])
+    parser = _Parser(prog="tripteron-rps", description=__doc__.split("\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("solve", help="inverse dynamics of one trajectory with one model")
     p.add_argument("mechanism", help="tripteron, rps, a catalogue name (models/<name>/) or a "
@@ -78,10 +84,6 @@ def _parser():
     c = sub.add_parser("check", help="what the engines see in a mechanism folder")
     c.add_argument("mechanism", help="catalogue name or mechanism folder")
     return parser
-
-
-def _warning_line(message, category, filename, lineno, file=None, line=None):
-    print(f"warning: {message}", file=sys.stderr)
 
 
 def _solve_mechanism(args):
@@ -134,7 +136,7 @@ def _solve(args):
 def main(argv=None):
     """Run the command line; returns the exit status (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
-    warnings.showwarning = _warning_line
+    install_warning_lines(context=getattr(args, "trajectory", None))
     if args.command == "check":
         from .check import check
 
@@ -149,6 +151,10 @@ def main(argv=None):
         return 1
     except OSError as exc:
         print(f"error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
+        return 2
+    except (ValueError, ArithmeticError, RecursionError, MemoryError) as exc:
+        # a library's own error on input it cannot handle (numpy, scipy, sympy, the engines)
+        print(f"error: {args.trajectory}: {one_line(exc)}", file=sys.stderr)
         return 2
     return 0
 

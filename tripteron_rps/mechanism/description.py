@@ -16,9 +16,9 @@ from pathlib import Path
 from types import MappingProxyType
 
 import numpy as np
-import yaml
 
 from ..errors import InputError
+from ..files import load_yaml_with_lines, read_text
 from .urdf_tree import MOVING_TYPES, JointSpec, Tree  # noqa: F401  (MOVING_TYPES re-exported)
 
 #: The catalogue: ``models/<name>/robot.yaml``.
@@ -141,30 +141,14 @@ def effective_gravity(mech, magnitude=None):
     return g * (magnitude / norm) if norm > 0 else np.array([0.0, 0.0, -float(magnitude)])
 
 
-def read_yaml(path):
-    """Read a yaml mapping safely; returns ``(data, line_of_key)`` (1-based top-level lines).
+MAX_URDF_BYTES = 64 * 2**20  # [bytes] largest URDF read (a 42-dof leg is ~100 kB)
 
-    The one place this module reads a yaml file (a hardened reader can replace it).
-    """
-    try:
-        text = Path(path).read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise InputError("file not found", file=path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read: {exc}", file=path) from None
-    try:
-        data = yaml.safe_load(text)
-        node = yaml.compose(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        raise InputError(f"malformed yaml: {getattr(exc, 'problem', exc)}", file=path,
-                         line=None if mark is None else mark.line + 1) from None
+
+def read_yaml(path):
+    """Read a yaml mapping safely; returns ``(data, line_of_key)`` (1-based top-level lines)."""
+    data, lines = load_yaml_with_lines(path)
     if not isinstance(data, dict):
         raise InputError("must be a yaml mapping (closed_loop, type, name_mot, ...)", file=path)
-    lines = {}
-    if isinstance(node, yaml.MappingNode):
-        lines = {k.value: k.start_mark.line + 1 for k, _ in node.value
-                 if isinstance(k, yaml.ScalarNode)}
     return data, lines
 
 
@@ -189,6 +173,7 @@ def _urdf_text(folder, data, path, lines):
     if urdf_path.name.endswith(".xacro"):
         import xacro  # only for xacro trees
 
+        read_text(urdf_path, MAX_URDF_BYTES)  # a regular, readable file of bounded size
         try:
             doc = xacro.process_file(str(urdf_path),
                                      mappings={str(k): str(v) for k, v in args.items()})
@@ -198,10 +183,7 @@ def _urdf_text(folder, data, path, lines):
     if args:
         raise InputError("'xacro_args' given but the tree is not a .xacro file", file=path,
                          line=lines.get("xacro_args"))
-    try:
-        return urdf_path, urdf_path.read_text(encoding="utf-8-sig")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise InputError(f"cannot read: {exc}", file=urdf_path) from None
+    return urdf_path, read_text(urdf_path, MAX_URDF_BYTES)
 
 
 def _resolve_folder(path_or_name, relative_to):
