@@ -177,8 +177,6 @@ def test_report_comes_from_the_same_single_solve(run_cli, short, tmp_path, monke
     assert (tmp_path / "r.csv").read_text() == (tmp_path / "plain.csv").read_text()
 
 
-@pytest.mark.xfail(strict=True, reason="needs the trajectory reader that ignores solve's "
-                   "output columns with one warning (h9-inputs); remove this mark on merge")
 def test_solve_output_reads_back_as_a_trajectory(run_cli, short, tmp_path):
     first = tmp_path / "first.csv"
     assert run_cli("solve", "rps", short("rps"), "--model", "mujoco", "--state", "--out",

@@ -16,7 +16,7 @@ import warnings
 import numpy as np
 
 from . import files
-from .columns import COLUMNS, INPUTS
+from .columns import INPUTS, is_output_column
 from .errors import InputError, InputWarning
 from .trajectory import MAX_SAMPLES, Trajectory
 
@@ -52,7 +52,7 @@ def _mechanism(path, header, mechanism, coordinates):
 def _is_output(column, mech, names, generic):
     if generic:
         return column in {f"act_{n}" for n in names} or bool(_GENERIC_OUTPUT.match(column))
-    return column in COLUMNS[mech]
+    return is_output_column(mech, column)
 
 
 def _columns(path, header, mech, names, generic):
