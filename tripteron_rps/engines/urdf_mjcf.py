@@ -54,6 +54,7 @@ import os
 import xml.etree.ElementTree as ET
 
 import mujoco
+import numpy as np
 
 from tripteron_rps.errors import InputError
 
@@ -105,11 +106,90 @@ def _bare_tree(spec: mujoco.MjSpec) -> None:
     spec.option.wind = [0.0, 0.0, 0.0]  # [m/s]
 
 
+def _massless(body) -> bool:
+    """True when a body has exactly zero mass and inertia (a URDF link with none)."""
+    full = np.asarray(body.fullinertia, dtype=float)
+    return (body.mass == 0.0 and not np.any(np.asarray(body.inertia))
+            and (np.isnan(full[0]) or not np.any(full)))
+
+
+def _move_joints_up(spec, child, parent) -> None:
+    """Move every joint of `child` onto its `parent` body, after the parent's own joints.
+
+    MuJoCo composes a body's joints in order, each about its anchor in the body frame as
+    already moved by the previous ones: pose = X_parent * prod_i X(p_i) R(a_i, q_i) X(-p_i)
+    (body-frame product of exponentials). The child's joint j (anchor p_j, axis a_j in the
+    child frame, child placed at (R_c, t_c) in the parent) is the parent-frame joint with
+    anchor R_c p_j + t_c and axis R_c a_j, and the child then rides on the parent with no
+    joint of its own: the chain's poses, velocities and hence dynamics are unchanged.
+    """
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, np.asarray(child.quat, dtype=float) / np.linalg.norm(child.quat))
+    rot = rot.reshape(3, 3)
+    moved = [(j.name, j.type, rot @ np.asarray(j.pos) + np.asarray(child.pos),
+              rot @ np.asarray(j.axis)) for j in child.joints]
+    for joint in list(child.joints):
+        spec.delete(joint)
+    for name, jtype, pos, axis in moved:
+        parent.add_joint(name=name, type=jtype, pos=pos, axis=axis)
+
+
+def merge_massless_chains(spec: mujoco.MjSpec, keep: frozenset[str] = frozenset()) -> list[str]:
+    """Make a spec with massless moving links compile, without changing its dynamics.
+
+    MuJoCo rejects a moving body whose mass and inertia (with its welded children) are zero,
+    e.g. the two inner links of a ball joint written as three hinges. Each such link L with
+    exactly one child body C has C's joints moved onto L (`_move_joints_up`): C then rides
+    on L, so L's weld group carries C's mass, while every link keeps its body, name and
+    frame (C's frame is still C's link frame, and the wrench MuJoCo reports on C's subtree
+    is still the one across C's URDF joint). Chains are done from the leaves up.
+
+    Args:
+        spec: From `mjspec_from_urdf` (modified in place).
+        keep: Links whose own frame is used (e.g. closure frames): not merged.
+
+    Returns:
+        The names of the links that received joints, in merge order. Their bodies now move
+        with their descendants' joints, so their MuJoCo frames are not their URDF link
+        frames (they are massless: only the frames differ, never the dynamics); a joint's
+        origin is its anchor ``xanchor`` (plus ``xaxis * q`` for a slide).
+
+    Raises:
+        InputError: A massless moving link cannot be merged (no child, several children,
+            or it carries a frame in `keep`); the message names it. (A massless link with
+            one welded child is left alone: MuJoCo accepts its weld group if that has mass.)
+    """
+    merged = []
+
+    def visit(body):
+        for child in list(body.bodies):
+            visit(child)
+        if body.name == "world" or not list(body.joints) or not _massless(body):
+            return
+        children = list(body.bodies)
+        if len(children) == 1 and not list(children[0].joints) and body.name not in keep:
+            return  # a massive welded child: MuJoCo accepts the weld group as it is
+        problem = ("carries a closure frame" if body.name in keep else
+                   "has no child link" if not children else
+                   f"has {len(children)} child links" if len(children) > 1 else None)
+        if problem:
+            raise InputError(f"massless moving link {body.name!r} {problem}: give it a mass "
+                             "and inertia in the URDF")
+        _move_joints_up(spec, children[0], body)
+        merged.append(body.name)
+
+    visit(spec.worldbody)
+    _bare_tree(spec)  # the moved joints are new elements: no limits, damping, ...
+    return merged
+
+
 def mjspec_from_urdf(
     urdf_xml: str,
     *,
     meshdir: str | os.PathLike[str] | None = None,
     floating_base: bool = False,
+    merge_massless: bool = False,
+    keep: frozenset[str] = frozenset(),
 ) -> mujoco.MjSpec:
     """Convert a URDF document to a MuJoCo spec holding exactly its rigid-body tree.
 
@@ -128,6 +208,9 @@ def mjspec_from_urdf(
             Pinocchio's ``buildModelFromXML(xml, pin.JointModelFreeFlyer())`` does. MuJoCo's
             free joint takes qpos (x, y, z, qw, qx, qy, qz), qvel (world-frame linear velocity
             of the body origin [m/s], body-frame angular velocity [rad/s]).
+        merge_massless: Move the joints below massless moving links onto them
+            (`merge_massless_chains`, exact), so that MuJoCo accepts them.
+        keep: With `merge_massless`: links whose frames must stay put (not merged).
 
     Returns:
         An uncompiled `mujoco.MjSpec`; call `.compile()` for the `MjModel`.
@@ -163,6 +246,8 @@ def mjspec_from_urdf(
         raise InputError(f"URDF links lost in the MuJoCo import: {', '.join(missing)}")
 
     _bare_tree(spec)
+    if merge_massless:
+        merge_massless_chains(spec, keep)
     if floating_base:
         roots = [body for body in spec.worldbody.bodies]
         if len(roots) != 1 or roots[0].joints:
