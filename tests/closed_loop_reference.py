@@ -1,0 +1,141 @@
+"""An independent Pinocchio reference of closed-loop inverse dynamics at given states.
+
+Given a sample's tree state (q, qd, qdd) by joint name, it checks the closures with
+Pinocchio's own frames and builds the forces from Pinocchio alone, with none of the engine's
+code (no MjSpec, no shared closure rows):
+
+* closure frames as Pinocchio operational frames (`pin.Frame` on the URDF link's joint);
+* constraint Jacobian from `getFrameJacobian` (LOCAL_WORLD_ALIGNED): the point rows of a 3d
+  closure, all six rows (linear, angular velocity difference) of a 6d one; a lock is the row
+  e_j. Its multiplier is then directly the wrench on C_B's body [force; moment about C_B's
+  origin], world axes (and minus it on C_A's body);
+* [S_act S_lock J^T] x = rnea(q, qd, qdd), solved by `numpy.linalg.lstsq` (minimum norm);
+* joint wrenches from `rnea` with the loop wrenches as external forces (``fext`` in each
+  joint's local frame): `data.f[i]` is the wrench of joint i's parent on its subtree.
+
+Which columns are unique: a column is indeterminate when it changes along the null space of
+[S J^T] (computed here, by SVD).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pinocchio as pin
+
+WRENCH = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+class Reference:
+    """Pinocchio model of a `Mechanism` with its closure frames."""
+
+    def __init__(self, mech):
+        self.mech = mech
+        self.model = model = pin.buildModelFromXML(mech.urdf_text)
+        model.gravity.linear = np.asarray(mech.gravity, dtype=float)
+        self.frames = []
+        for c in mech.closures:
+            ids = []
+            for link, pose in ((c.link_a, c.placement_a), (c.link_b, c.placement_b)):
+                body = model.frames[model.getFrameId(link)]
+                placement = body.placement * pin.SE3(pose[:3, :3], pose[:3, 3])
+                ids.append(model.addFrame(pin.Frame(f"loop{c.index}_{link}", body.parentJoint,
+                                                    placement, pin.OP_FRAME)))
+            self.frames.append(ids)
+        self.data = model.createData()
+        for j in mech.joints:
+            if model.joints[model.getJointId(j.name)].nq != 1:
+                raise ValueError(f"reference handles 1-coordinate joints only: {j.name}")
+
+    def vector(self, values):
+        """Pinocchio q/v/a vector from a joint name -> value mapping."""
+        out = np.zeros(self.model.nv)
+        for name, value in values.items():
+            out[self.model.joints[self.model.getJointId(name)].idx_v] = value
+        return out
+
+    def closure_errors(self, q, v, a):
+        """Max |position|, |velocity| and |acceleration| mismatch of the closure frames.
+
+        Position: origins (and for 6d the rotation angle of R_A^T R_B [rad]); velocity and
+        acceleration: the frames' classical linear (and for 6d angular) quantities.
+        """
+        model, data = self.model, self.data
+        pin.forwardKinematics(model, data, q, v, a)
+        pin.updateFramePlacements(model, data)
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        err = np.zeros(3)
+        for c, (fa, fb) in zip(self.mech.closures, self.frames, strict=True):
+            rows = slice(0, 6 if c.kind == "6d" else 3)
+            pa, pb = data.oMf[fa], data.oMf[fb]
+            rel = pin.log3(pa.rotation.T @ pb.rotation) if c.kind == "6d" else np.zeros(3)
+            err[0] = max(err[0], np.abs(pb.translation - pa.translation).max(),
+                         np.abs(rel).max())
+            va, vb = (pin.getFrameVelocity(model, data, f, lwa).vector for f in (fa, fb))
+            err[1] = max(err[1], np.abs((vb - va)[rows]).max())
+            aa, ab = (pin.getFrameClassicalAcceleration(model, data, f, lwa).vector
+                      for f in (fa, fb))
+            err[2] = max(err[2], np.abs((ab - aa)[rows]).max())
+        return err
+
+    def solve(self, q, v, a):
+        """Reference outputs at one state: dict column -> value, and the indeterminate set."""
+        model, data, mech = self.model, self.data, self.mech
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        lwa = pin.LOCAL_WORLD_ALIGNED
+        rows, blocks = [], []
+        for c, (fa, fb) in zip(mech.closures, self.frames, strict=True):
+            jac = (pin.getFrameJacobian(model, data, fb, lwa)
+                   - pin.getFrameJacobian(model, data, fa, lwa))
+            n_rows = 6 if c.kind == "6d" else 3
+            rows.append(jac[:n_rows])
+            blocks.append(n_rows)
+        fixed = [*mech.actuated, *mech.locked]
+        sel = np.zeros((model.nv, len(fixed)))
+        for k, name in enumerate(fixed):
+            sel[model.joints[model.getJointId(name)].idx_v, k] = 1.0
+        big_a = np.concatenate([sel, np.concatenate(rows).T], axis=1)
+        b = pin.rnea(model, data, q, v, a).copy()
+        x = np.linalg.lstsq(big_a, b, rcond=None)[0]
+        _, s, vt = np.linalg.svd(big_a)
+        rank = int(np.sum(s > 1e-10 * s[0]))
+        out = self._columns(q, v, a, x, blocks)
+        indeterminate = set()
+        for n in vt[rank:]:
+            moved = self._columns(q, v, a, x + n, blocks)
+            scale = max(1.0, np.abs(b).max())
+            indeterminate |= {k for k in out if abs(moved[k] - out[k]) > 1e-9 * scale}
+        return out, indeterminate, np.linalg.norm(big_a @ x - b)
+
+    def _columns(self, q, v, a, x, blocks):
+        """Output columns from the multipliers x = [tau; mu; lambda]."""
+        model, data, mech = self.model, self.data, self.mech
+        n_act, n_fixed = len(mech.actuated), len(mech.actuated) + len(mech.locked)
+        out = {f"act_{j}": x[k] for k, j in enumerate(mech.actuated)}
+        out.update({f"lock_{j}": x[n_act + k] for k, j in enumerate(mech.locked)})
+        fext = pin.StdVec_Force()
+        for _ in range(model.njoints):
+            fext.append(pin.Force.Zero())
+        pin.forwardKinematics(model, data, q)
+        pin.updateFramePlacements(model, data)
+        start = n_fixed
+        for c, (fa, fb), n_rows in zip(mech.closures, self.frames, blocks, strict=True):
+            lam = x[start:start + n_rows]
+            start += n_rows
+            wrench = np.zeros(6)  # on B, about C_B's origin, world axes
+            wrench[:n_rows] = lam
+            centre = data.oMf[fb].translation
+            out.update({f"loop{c.index}_{w}": wrench[i] for i, w in enumerate(WRENCH)})
+            about_origin = pin.Force(wrench[:3], wrench[3:] + np.cross(centre, wrench[:3]))
+            for frame, sign in ((fb, 1.0), (fa, -1.0)):
+                joint = model.frames[frame].parentJoint
+                fext[joint] = fext[joint] + data.oMi[joint].actInv(pin.Force(sign * about_origin.vector))
+        pin.rnea(model, data, q, v, a, fext)
+        for j in mech.joints:
+            i = model.getJointId(j.name)
+            world = data.oMi[i].act(data.f[i])
+            origin = data.oMi[i].translation
+            moment = world.angular - np.cross(origin, world.linear)
+            values = np.concatenate([world.linear, moment])
+            out.update({f"{j.name}_{w}": values[k] for k, w in enumerate(WRENCH)})
+        return out
