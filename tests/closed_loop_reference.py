@@ -129,7 +129,8 @@ class Reference:
             about_origin = pin.Force(wrench[:3], wrench[3:] + np.cross(centre, wrench[:3]))
             for frame, sign in ((fb, 1.0), (fa, -1.0)):
                 joint = model.frames[frame].parentJoint
-                fext[joint] = fext[joint] + data.oMi[joint].actInv(pin.Force(sign * about_origin.vector))
+                local = data.oMi[joint].actInv(pin.Force(sign * about_origin.vector))
+                fext[joint] = fext[joint] + local
         pin.rnea(model, data, q, v, a, fext)
         for j in mech.joints:
             i = model.getJointId(j.name)

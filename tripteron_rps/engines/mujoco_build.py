@@ -90,7 +90,7 @@ class MjMechanism:
         return int(self.model.jnt_dofadr[self.model.joint(name).id])
 
     def qpos(self, values):
-        """qpos (nq,) from a joint name -> value mapping (others 0) [rad or m]."""
+        """The qpos (nq,) of a joint name -> value mapping (others 0) [rad or m]."""
         q = np.zeros(self.model.nq)
         for name, value in values.items():
             q[self.model.jnt_qposadr[self.model.joint(name).id]] = value
