@@ -9,8 +9,8 @@ URDF ones, so every joint origin is read from its anchor (`joint_origins`).
 
 Each closure k gets two sites, ``loop<k>_a`` on ``link_a`` and ``loop<k>_b`` on ``link_b``,
 at the frames C_A and C_B. The inverse-dynamics model (`MjMechanism.model`) has no
-equality: its closure rows are the shared core's (`closed_loop.ClosureSet`, from the site
-poses and ``mj_jacSite``), the same rows as every engine. `forward_model` adds MuJoCo's own
+equality: its closure rows are the shared core's (`tripteron_rps.closed_loop`, from the
+site poses and ``mj_jacSite``), the same rows as every engine. `forward_model` adds MuJoCo's own
 equalities for forward dynamics: ``connect`` (3d), ``weld`` of the two sites (6d; the site
 frames coincide when closed, so the relative pose is the identity whatever the signs of the
 site quaternions), two ``connect`` points along z (revolute: origins coincide and z aligned,
@@ -26,12 +26,9 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines.urdf_mjcf import merge_massless_chains, mjspec_from_urdf
 from tripteron_rps.errors import InputError
 
-#: Closure kinds of section 9 -> the shared core's row sets.
-CORE_KIND = {"3d": "point", "6d": "weld", "revolute": "revolute", "universal": "universal"}
 #: Equality solver parameters of `forward_model`: time constant [s], damping ratio; the
 #: stiffest impedance MuJoCo allows (d = 0.9999: constraint-space leakage (1 - d) / d).
 SOLREF = (0.002, 1.0)
@@ -48,20 +45,21 @@ def _quat(rot):
 
 @dataclass
 class MjMechanism:
-    """A compiled mechanism and the index arrays the engine needs.
+    """A compiled mechanism and the index arrays the engine needs (MuJoCo dof order).
 
     Attributes:
         mech: The description.
         spec: The tree spec with the closure sites (no equalities).
-        model: Its compiled `MjModel` (gravity = ``mech.gravity``).
-        closures: The core's `closed_loop.Closure` per closure (yaml order).
-        rows: The core's row set (`closed_loop.ClosureSet`) of the closures.
+        model: Its compiled `MjModel` (``opt.gravity`` = the gravity it was built for).
         sites: Site ids, C_A sites of all closures first, then the C_B sites, shape (2k,).
         site_body: Their bodies, shape (2k,).
-        act, lock: Dof indices of the actuated and locked joints (yaml orders).
-        fixed: ``act`` then ``lock``: the coordinates the kinematics holds given.
-        passive: The other dofs (sorted).
-        selection: [S_act S_lock], shape (nv, n_act + n_lock).
+        act: Dofs of the actuated joints (``name_mot`` order).
+        locked: Dofs of the locked joints (``locked_joints`` order).
+        free: The other dofs (passive and locked), sorted.
+        selection: S, shape (nv, n_act).
+        coord_names: Joint name of every dof.
+        prismatic: Dofs of the prismatic joints.
+        q_init: The initial configuration as qpos (nq,) [rad or m].
         joint_ids: MuJoCo joint id of every moving tree joint (URDF order).
         child_body: Body of each tree joint's child link (URDF order).
         slide: True for prismatic tree joints (URDF order).
@@ -71,30 +69,19 @@ class MjMechanism:
     mech: object
     spec: mujoco.MjSpec
     model: mujoco.MjModel
-    closures: list
-    rows: cl.ClosureSet
     sites: np.ndarray
     site_body: np.ndarray
     act: np.ndarray
-    lock: np.ndarray
-    fixed: np.ndarray
-    passive: np.ndarray
+    locked: np.ndarray
+    free: np.ndarray
     selection: np.ndarray
+    coord_names: list
+    prismatic: np.ndarray
+    q_init: np.ndarray
     joint_ids: np.ndarray
     child_body: np.ndarray
     slide: np.ndarray
     merged: list
-
-    def dof(self, name):
-        """Dof index of the tree joint `name`."""
-        return int(self.model.jnt_dofadr[self.model.joint(name).id])
-
-    def qpos(self, values):
-        """The qpos (nq,) of a joint name -> value mapping (others 0) [rad or m]."""
-        q = np.zeros(self.model.nq)
-        for name, value in values.items():
-            q[self.model.jnt_qposadr[self.model.joint(name).id]] = value
-        return q
 
 
 def _spec(mech):
@@ -105,7 +92,6 @@ def _spec(mech):
         merged = merge_massless_chains(spec, keep)
     except InputError as exc:
         raise exc.located(file=mech.urdf_path) from None
-    spec.option.gravity = np.asarray(mech.gravity, dtype=float)  # [m/s^2], world = root
     for c in mech.closures:
         for side, link, pose in (("a", c.link_a, c.placement_a), ("b", c.link_b, c.placement_b)):
             spec.body(link).add_site(name=f"loop{c.index}_{side}", pos=pose[:3, 3],
@@ -113,34 +99,41 @@ def _spec(mech):
     return spec, merged
 
 
-def build(mech):
-    """The `MjMechanism` of a description (compiled once; callers cache it).
+def build(mech, gravity):
+    """The `MjMechanism` of a description under `gravity` (world axes, (3,) [m/s^2]).
 
     Raises:
         InputError: A massless moving link cannot be merged, or MuJoCo rejects the tree
             (e.g. a moving body whose weld group has no mass).
     """
     spec, merged = _spec(mech)
+    spec.option.gravity = np.asarray(gravity, dtype=float)
     try:
         m = spec.compile()
     except ValueError as exc:
         raise InputError(f"MuJoCo rejects the tree: {exc}", file=mech.urdf_path) from None
-    closures = [cl.Closure(f"loop{c.index}", CORE_KIND[c.kind], c.link_a, c.link_b,
-                           c.placement_a[:3, 3], c.placement_a[:3, :3], c.placement_b[:3, 3],
-                           c.placement_b[:3, :3]) for c in mech.closures]
+    if m.nq != m.nv or m.nv != len(mech.joints):
+        raise InputError("MuJoCo's joints differ from the URDF's moving joints",
+                         file=mech.urdf_path)
     sites = np.array([m.site(f"loop{c.index}_{s}").id for s in "ab" for c in mech.closures],
                      dtype=int)
-    act = np.array([m.jnt_dofadr[m.joint(n).id] for n in mech.actuated], dtype=int)
-    lock = np.array([m.jnt_dofadr[m.joint(n).id] for n in mech.locked], dtype=int)
-    fixed = np.concatenate([act, lock])
-    selection = np.zeros((m.nv, fixed.size))
-    selection[fixed, np.arange(fixed.size)] = 1.0
-    joint_ids = np.array([m.joint(j.name).id for j in mech.joints], dtype=int)
+    dof = {m.joint(j).name: int(m.jnt_dofadr[j]) for j in range(m.njnt)}
+    act = np.array([dof[n] for n in mech.actuated], dtype=int)
+    selection = np.zeros((m.nv, act.size))
+    selection[act, np.arange(act.size)] = 1.0
+    q_init = np.zeros(m.nq)
+    for name, value in mech.initial_configuration.items():
+        q_init[m.jnt_qposadr[m.joint(name).id]] = value
+    coord_names = [m.joint(m.dof_jntid[i]).name for i in range(m.nv)]
     return MjMechanism(
-        mech=mech, spec=spec, model=m, closures=closures, rows=cl.ClosureSet(closures),
-        sites=sites, site_body=m.site_bodyid[sites].copy(), act=act, lock=lock, fixed=fixed,
-        passive=np.setdiff1d(np.arange(m.nv), fixed), selection=selection,
-        joint_ids=joint_ids, child_body=np.array([m.body(j.child).id for j in mech.joints]),
+        mech=mech, spec=spec, model=m, sites=sites, site_body=m.site_bodyid[sites].copy(),
+        act=act, locked=np.array([dof[n] for n in mech.locked], dtype=int),
+        free=np.setdiff1d(np.arange(m.nv), act), selection=selection,
+        coord_names=coord_names,
+        prismatic=np.array([dof[j.name] for j in mech.joints if j.type == "prismatic"],
+                           dtype=int),
+        q_init=q_init, joint_ids=np.array([m.joint(j.name).id for j in mech.joints], dtype=int),
+        child_body=np.array([m.body(j.child).id for j in mech.joints], dtype=int),
         slide=np.array([j.type == "prismatic" for j in mech.joints], dtype=bool),
         merged=merged)
 

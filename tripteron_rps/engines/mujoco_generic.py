@@ -1,26 +1,26 @@
 """Generic MuJoCo engine: closed-loop inverse dynamics of any section-9 `Mechanism`.
 
 The model is `mujoco_build.build` (the URDF tree, massless chains merged exactly, a site per
-closure frame, no equality). Per sample, in MuJoCo's coordinates (hinge and slide values):
+closure frame, no equality). Every solve is the shared core's (`tripteron_rps.closed_loop`),
+fed with MuJoCo's kinematics and dynamics; per sample, in MuJoCo's coordinates:
 
-1. Kinematics: the actuated joints from the trajectory, the locked ones at their
-   ``initial_configuration`` value, the passive ones by the shared Newton
-   (`closed_loop.newton_passive`) on the shared core's closure rows
-   (`closed_loop.ClosureSet.stacked_rows`) from MuJoCo's site poses (``mj_kinematics``)
-   and site Jacobians (``mj_jacSite``). Sample 0 starts from the initial configuration (the
-   section-9 assembly), later ones from the previous sample's second-order Taylor step.
-2. Rates: J_c qd = 0 and J_c qdd + Jdot_c qd = 0 with the actuated and locked rates given
-   (`closed_loop.complete_rates`), Jdot_c qd from ``mj_jacDot`` at the sites
-   (`ClosureSet.drift`). Tree inverse dynamics M qdd + h from ``mj_rne`` (gravity included).
-3. Forces: [S_act S_lock J_c^T] [tau; mu; lambda] = M qdd + h, batched least squares
-   (`closed_loop.solve_actuation`: minimum norm when the rows are redundant; a residual
-   above round-off is an error). The loop wrenches of A on B about C_B's origin are
-   `closed_loop.closure_wrench_batch` of lambda.
+1. Kinematics: the actuated joints from the trajectory, the passive ones by the core's
+   Newton (`closed_loop.newton`) on its closure rows (`closed_loop.closure_rows`) from
+   MuJoCo's site poses (``mj_kinematics``) and site Jacobians (``mj_jacSite``), plus the
+   lock rows q_j = q_j0. Sample 0 starts from the initial configuration (the section-9
+   assembly), later ones from the previous sample's second-order Taylor step.
+2. Rates: J qd = 0 and J qdd + drift = 0 with the actuated rates given
+   (`closed_loop.rates`); the drift from the sites' classical accelerations at qdd = 0,
+   ``mj_jacDot`` times qd (`closed_loop.closure_drift`). Tree inverse dynamics
+   b = M qdd + h from ``mj_rne`` (gravity included).
+3. Forces: [S J^T] [tau; lambda] = b (`closed_loop.solve_forces`: minimum norm, consistency
+   gate, unique tau); the loop wrench of A on B about C_B's origin is
+   `closed_loop.wrench_map` times lambda, the locks' reactions are their multipliers.
 4. Joint wrenches: each loop wrench applied to B (and its opposite to A) as
    ``xfrc_applied`` (at the bodies' CoM), qacc = qdd, ``mj_rnePostConstraint``: ``cfrc_int[b]``
    is the wrench of b's parent on b's subtree, [moment; force] in world axes about the
    subtree CoM of b's root body, moved to the joint origin (`mujoco_build.joint_origins`).
-   The actuator and lock forces act between parent and child, so they are inside it.
+   Actuator and lock forces act between parent and child, so they are part of it.
 
 Columns: `tripteron_rps.mechanism.output_columns`.
 """
@@ -30,211 +30,211 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tripteron_rps.engines import closed_loop as cl
+from tripteron_rps import closed_loop as cl
 from tripteron_rps.engines import mujoco_build
 from tripteron_rps.errors import WorkspaceError
-from tripteron_rps.mechanism import output_columns
+from tripteron_rps.mechanism import structure
+from tripteron_rps.mechanism.description import effective_gravity, output_columns
 
-#: Newton tolerances on max |closure residual| [m; weld/revolute rows -]: a few ulp of
-#: metre-sized coordinates, then a looser retry should round-off keep a pose above it.
-TOL_CLOSE, TOL_CLOSE_FALLBACK = 4e-15, 1e-12
-#: Largest |A x - b| of the least squares relative to max(1, |b|) accepted as consistent.
-TOL_CONSISTENT = 1e-9
-#: Change of a column along a unit null-space direction of [S J_c^T] above which the column
-#: is indeterminate (relative to max(1, |b|) at the assembled pose) [-].
-TOL_INDETERMINATE = 1e-9
+#: Newton tolerance on every closure and lock row [m or rad] (the Pinocchio engine's).
+NEWTON_TOL = 1e-12
+
+
+def _shift(force, moment, src, dst):
+    """Moment about `dst` of a wrench given about `src`: m + (src - dst) x f, shape (n, 3)."""
+    r = src - dst
+    return moment + np.stack([r[:, 1] * force[:, 2] - r[:, 2] * force[:, 1],
+                              r[:, 2] * force[:, 0] - r[:, 0] * force[:, 2],
+                              r[:, 0] * force[:, 1] - r[:, 1] * force[:, 0]], axis=1)
 
 
 class Engine:
-    """A compiled mechanism with its per-sample passes (cached per mechanism: `engine`)."""
+    """A compiled mechanism with the core's model interface (`mechanism.structure`).
 
-    def __init__(self, mech):
+    Attributes (besides `mujoco_build.MjMechanism`'s, exposed as ``act``, ``free``, ...):
+        m, d: The MuJoCo model and its data.
+        q_lock: Locked values [rad or m] (from the initial configuration).
+    """
+
+    def __init__(self, mech, gravity):
         self.mech = mech
-        self.mm = mm = mujoco_build.build(mech)
+        self.mm = mm = mujoco_build.build(mech, gravity)
         self.m = m = mm.model
         self.d = mujoco.MjData(m)
-        self.k = len(mm.closures)
+        self.act, self.free, self.selection = mm.act, mm.free, mm.selection
+        self.coord_names, self.prismatic, self.q_init = mm.coord_names, mm.prismatic, mm.q_init
+        self.q_lock = mm.q_init[mm.locked].copy()
+        self.kinds = [c.kind for c in mech.closures]
+        self.rows = [cl.ROWS[k] for k in self.kinds]
+        self.k = len(self.kinds)
         self._jac = np.zeros((2 * self.k, 6, m.nv))
         self._jdot = np.zeros((2 * self.k, 6, m.nv))
-        self.fixed_q = m.jnt_qposadr[m.dof_jntid[mm.fixed]]
-        self.lock_values = np.array([mech.initial_configuration.get(n, 0.0)
-                                     for n in mech.locked])
+        self._lock_rows = np.zeros((mm.locked.size, m.nv))
+        self._lock_rows[np.arange(mm.locked.size), mm.locked] = 1.0
         self.root = m.body_rootid[mm.child_body]
         self._xfrc = np.zeros((m.nbody, 6))
 
     # -- kinematics ------------------------------------------------------------------------
-    def frames(self, q):
-        """Site origins (2k, 3) [m], axes (2k, 3, 3) and Jacobians (2k, 6, nv) at qpos `q`."""
-        m, d, jac = self.m, self.d, self._jac
+    def frame_pairs(self, q, qd=None):
+        """(Frame A, Frame B) per closure at qpos q (with ``acc`` at qdd = 0 when qd given)."""
+        m, d, jac, k = self.m, self.d, self._jac, self.k
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        for i, s in enumerate(self.mm.sites):
+        sites = self.mm.sites
+        for i, s in enumerate(sites):
             mujoco.mj_jacSite(m, d, jac[i, :3], jac[i, 3:], s)
-        return d.site_xpos[self.mm.sites], d.site_xmat[self.mm.sites].reshape(-1, 3, 3), jac
+        acc = [None] * (2 * k)
+        if qd is not None:
+            d.qvel[:] = qd
+            mujoco.mj_comVel(m, d)
+            jdot = self._jdot
+            for i, (s, b) in enumerate(zip(sites, self.mm.site_body, strict=True)):
+                mujoco.mj_jacDot(m, d, jdot[i, :3], jdot[i, 3:], d.site_xpos[s], b)
+            acc = list(np.dot(jdot, qd))
+        pos, rot = d.site_xpos[sites].copy(), d.site_xmat[sites].reshape(-1, 3, 3).copy()
+        frames = [cl.Frame(rot[i], pos[i], jac[i].copy(), acc[i]) for i in range(2 * k)]
+        return list(zip(frames[:k], frames[k:], strict=True))
 
-    def evaluate(self, q):
-        """Closure residual c (m,) and Jacobian J_c (m, nv) at qpos `q` (the core's rows)."""
-        return self.mm.rows.stacked_rows(*self.frames(q))
+    def constraints(self, q, pairs=None):
+        """c(q) and J (rows: closures in yaml order, then the locks)."""
+        pairs = self.frame_pairs(q) if pairs is None else pairs
+        cs, js = [], []
+        for kind, (fa, fb) in zip(self.kinds, pairs, strict=True):
+            r, j = cl.closure_rows(kind, fa, fb)
+            cs.append(r)
+            js.append(j)
+        cs.append(q[self.mm.locked] - self.q_lock)
+        js.append(self._lock_rows)
+        return np.concatenate(cs), np.concatenate(js)
 
-    def close(self, q, t):
-        """Newton solve of the closures for the passive coordinates (the others as in q)."""
-        for tol in (TOL_CLOSE, TOL_CLOSE_FALLBACK):
-            try:
-                return cl.newton_passive(self.evaluate, q, self.mm.passive, tol=tol,
-                                         max_iter=30)
-            except cl.ClosureError as exc:
-                error = exc
-        raise WorkspaceError(f"MuJoCo loop closure failed: {error}", t=t) from None
+    def drift(self, qd, pairs):
+        """Drift of every row (locks: 0) from frames with accelerations."""
+        parts = [cl.closure_drift(kind, fa, fb, qd)
+                 for kind, (fa, fb) in zip(self.kinds, pairs, strict=True)]
+        return np.concatenate(parts + [np.zeros(self.q_lock.size)])
 
-    def drift(self, qd):
-        """Jdot_c qd (m,) at the state in `self.d` (positions and Jacobians of `frames`)."""
-        m, d, k, jdot = self.m, self.d, self.k, self._jdot
-        d.qvel[:] = qd
-        mujoco.mj_comVel(m, d)
-        for i, (s, b) in enumerate(zip(self.mm.sites, self.mm.site_body, strict=True)):
-            mujoco.mj_jacDot(m, d, jdot[i, :3], jdot[i, 3:], d.site_xpos[s], b)
-        acc = np.dot(jdot, qd)  # (2k, 6)
-        rot = d.site_xmat[self.mm.sites].reshape(-1, 3, 3)
-        jac = self._jac
-        return self.mm.rows.drift(rot[:k], jac[:k], acc[:k], rot[k:], jac[k:], acc[k:], qd)
+    def closure_residuals(self, res):
+        """Max |c| per closure (yaml order) from the stacked residual."""
+        out, k = [], 0
+        for n in self.rows:
+            out.append(float(np.abs(res[k:k + n]).max()))
+            k += n
+        return out
 
-    def start(self, a0, t0):
-        """Closed configuration at the first sample: initial configuration, actuated at a0."""
-        q = self.mm.qpos(self.mech.initial_configuration)
-        q[self.fixed_q] = np.concatenate([a0, self.lock_values])
-        return self.close(q, t0)
-
-    def kinematics(self, traj):
-        """Pass 1: closed q, qd, qdd, J_c and M qdd + h of every sample.
-
-        Returns:
-            dict of arrays: ``q`` (N, nq), ``qd``, ``qdd``, ``tau_tree`` (N, nv), ``jac``
-            (N, m, nv), ``residual`` (N,) max |c|.
-        """
-        m, d, mm = self.m, self.d, self.mm
-        n, n_lock = traj.t.size, self.lock_values.size
-        zeros = np.zeros(n_lock)
-        q_all = np.zeros((n, m.nq))
-        qd_all, qdd_all, tau = (np.zeros((n, m.nv)) for _ in range(3))
-        jac_all = np.zeros((n, mm.rows.n_rows, m.nv))
-        residual = np.zeros(n)
-        tree = np.zeros(m.nv)
-        for i in range(n):
-            t = float(traj.t[i])
-            if i == 0:
-                sol = self.start(traj.q[0], t)
-            else:
-                h = t - float(traj.t[i - 1])
-                q = q_all[i - 1] + h * qd_all[i - 1] + 0.5 * h * h * qdd_all[i - 1]
-                q[self.fixed_q[:traj.q.shape[1]]] = traj.q[i]
-                sol = self.close(q, t)
-            jac = sol.jac
-            qd = cl.complete_rates(jac, mm.fixed, mm.passive, np.concatenate([traj.qd[i], zeros]))
-            bias = self.drift(qd)
-            qdd = cl.complete_rates(jac, mm.fixed, mm.passive,
-                                    np.concatenate([traj.qdd[i], zeros]), bias=bias)
-            d.qacc[:] = qdd
-            mujoco.mj_rne(m, d, 1, tree)
-            q_all[i], qd_all[i], qdd_all[i], tau[i] = sol.q, qd, qdd, tree
-            jac_all[i], residual[i] = jac, sol.residual_max
-        return {"q": q_all, "qd": qd_all, "qdd": qdd_all, "tau_tree": tau, "jac": jac_all,
-                "residual": residual}
+    def close(self, q0, t=None):
+        """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
+        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL)
+        if result.residual_max > NEWTON_TOL:
+            bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
+                   f"{r:.3g}" for c, r in zip(self.mech.closures,
+                                              self.closure_residuals(result.res), strict=True)
+                   if r > NEWTON_TOL]
+            raise WorkspaceError("the loops cannot be closed: " + "; ".join(
+                bad or [f"locks residual {result.residual_max:.3g}"]), t=t)
+        return result
 
     # -- dynamics --------------------------------------------------------------------------
-    def apply_loops(self, loops):
-        """Put the loop wrenches (k, 6) (A on B about C_B's origin) into ``xfrc_applied``.
+    def loop_wrenches(self, lam, pairs):
+        """Loop wrenches (k, 6): A on B, world axes, about C_B's origin [N, N m]."""
+        out, k = np.zeros((self.k, 6)), 0
+        for n, (kind, (fa, fb)) in enumerate(zip(self.kinds, pairs, strict=True)):
+            out[n] = cl.wrench_map(kind, fa, fb) @ lam[k:k + cl.ROWS[kind]]
+            k += cl.ROWS[kind]
+        return out
 
-        MuJoCo applies ``xfrc_applied`` [force; torque] at each body's CoM ``xipos``; needs the
-        positions of `frames` in `self.d`.
-        """
-        d, k = self.d, self.k
-        xfrc = self._xfrc
-        xfrc[:] = 0.0
-        centre = d.site_xpos[self.mm.sites[k:]]  # C_B origins (= C_A's when closed)
-        body_a, body_b = self.mm.site_body[:k], self.mm.site_body[k:]
-        force, moment = loops[:, :3], loops[:, 3:]
-        np.add.at(xfrc, body_b, np.concatenate(
-            [force, cl.shift_moment(force, moment, centre, d.xipos[body_b])], axis=1))
-        np.add.at(xfrc, body_a, -np.concatenate(
-            [force, cl.shift_moment(force, moment, centre, d.xipos[body_a])], axis=1))
-        d.xfrc_applied[:] = xfrc
-
-    def joint_wrenches(self, q, qd, qdd, loops):
+    def joint_wrenches(self, qdd, loops):
         """Tree joint wrenches, parent on child, world axes, about the joint origins.
 
+        Needs positions and velocities in `self.d` (`frame_pairs` with qd).
+
         Args:
-            q, qd, qdd: One sample's state (nq,), (nv,), (nv,).
+            qdd: The sample's accelerations (nv,).
             loops: Loop wrenches (k, 6) [N, N m].
 
         Returns:
-            shape (n_joints, 6): [fx, fy, fz, mx, my, mz] [N, N m].
+            shape (n_joints, 6) in URDF order: [fx, fy, fz, mx, my, mz] [N, N m].
         """
-        m, d, mm = self.m, self.d, self.mm
-        d.qpos[:] = q
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_comPos(m, d)
-        d.qvel[:] = qd
-        mujoco.mj_comVel(m, d)
+        m, d, mm, k = self.m, self.d, self.mm, self.k
+        xfrc = self._xfrc
+        xfrc[:] = 0.0
+        if k:  # [force; torque] at each body's CoM xipos
+            centre = d.site_xpos[mm.sites[k:]]  # C_B origins (= C_A's when closed)
+            body_a, body_b = mm.site_body[:k], mm.site_body[k:]
+            force, moment = loops[:, :3], loops[:, 3:]
+            np.add.at(xfrc, body_b, np.concatenate(
+                [force, _shift(force, moment, centre, d.xipos[body_b])], axis=1))
+            np.add.at(xfrc, body_a, -np.concatenate(
+                [force, _shift(force, moment, centre, d.xipos[body_a])], axis=1))
+        d.xfrc_applied[:] = xfrc
         d.qacc[:] = qdd
-        self.apply_loops(loops)
         mujoco.mj_rnePostConstraint(m, d)
         d.xfrc_applied[:] = 0.0
         cfrc = d.cfrc_int[mm.child_body]
         out = np.empty((mm.child_body.size, 6))
         out[:, :3] = cfrc[:, 3:]
-        out[:, 3:] = cl.shift_moment(cfrc[:, 3:], cfrc[:, :3], d.subtree_com[self.root],
-                                     mujoco_build.joint_origins(mm, d))
+        out[:, 3:] = _shift(cfrc[:, 3:], cfrc[:, :3], d.subtree_com[self.root],
+                            mujoco_build.joint_origins(mm, d))
         return out
 
-    def forces(self, kin, traj):
-        """Pass 2: [tau; mu; lambda] by least squares, loop and joint wrenches.
+    def sample(self, q, qd_act, qdd_act, t=None):
+        """Rates, forces and wrenches at one closed configuration q.
 
         Returns:
-            (x (N, n_fixed + m), loops (N, k, 6), joints (N, n_joints, 6), report).
+            (qd, qdd, ForceSolution, joint wrenches (n_joints, 6) URDF order, loop wrenches
+            (k, 6)).
         """
-        mm = self.mm
-        x_fixed, lam, report = cl.solve_actuation(mm.selection, kin["jac"], kin["tau_tree"])
-        scale = np.maximum(1.0, np.abs(kin["tau_tree"]).max(axis=1))
-        bad = report.residual > TOL_CONSISTENT * scale
-        if bad.any():
-            i = int(np.argmax(bad))
-            raise WorkspaceError(
-                f"the actuators and closures cannot produce the motion: |[S J^T] x - b| = "
-                f"{report.residual[i]:.3g} (|b| = {scale[i]:.3g})", t=float(traj.t[i]))
-        n = traj.t.size
-        rot = np.empty((n, 2 * self.k, 3, 3))
-        for i in range(n):
-            self.frames(kin["q"][i])
-            rot[i] = self.d.site_xmat[mm.sites].reshape(-1, 3, 3)
-        loops = cl.closure_wrench_batch(mm.closures, rot[:, :self.k], rot[:, self.k:], lam)
-        joints = np.stack([self.joint_wrenches(kin["q"][i], kin["qd"][i], kin["qdd"][i],
-                                               loops[i]) for i in range(n)])
-        return x_fixed, lam, loops, joints, report
+        pairs = self.frame_pairs(q)
+        _, jac = self.constraints(q, pairs)
+        measure = cl.singularity_measure(jac[:, self.free])
+        if measure < cl.SINGULAR_RTOL:
+            raise WorkspaceError(f"singular pose: the passive block's s_min/s_max = "
+                                 f"{measure:.3g} < {cl.SINGULAR_RTOL:g}", t=t)
+        try:
+            qd = cl.rates(jac, self.act, self.free, qd_act)
+            pairs = self.frame_pairs(q, qd)
+            qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(qd, pairs))
+            self.d.qacc[:] = qdd
+            b = np.zeros(self.m.nv)
+            mujoco.mj_rne(self.m, self.d, 1, b)
+            sol = cl.solve_forces(self.selection, jac, b)
+        except cl.ClosedLoopError as exc:
+            raise WorkspaceError(str(exc), t=t) from None
+        loops = self.loop_wrenches(sol.lam, pairs)
+        return qd, qdd, sol, self.joint_wrenches(qdd, loops), loops
 
     def run(self, traj):
-        """The section-9 table (N, len(output_columns)) and a per-sample report dict."""
-        kin = self.kinematics(traj)
-        x_fixed, _lam, loops, joints, report = self.forces(kin, traj)
-        n, n_act = traj.t.size, len(self.mech.actuated)
-        table = np.concatenate([traj.t[:, None], traj.q, x_fixed[:, :n_act],
-                                joints.reshape(n, -1), loops.reshape(n, -1),
-                                x_fixed[:, n_act:]], axis=1)
-        rep = {"residual": kin["residual"], "rank": report.rank, "cond": report.cond,
-               "lsq": report.residual}
-        return table, rep
+        """The section-9 table of a trajectory, shape (N, len(output_columns))."""
+        n_loop = sum(self.rows)
+        out = np.empty((len(traj.t), len(output_columns(self.mech))))
+        q = qd = qdd = None
+        for i, t in enumerate(traj.t):
+            if q is None:
+                guess = self.q_init.copy()
+            else:  # second-order predictor from the previous sample
+                dt = t - traj.t[i - 1]
+                guess = q + qd * dt + 0.5 * qdd * dt * dt
+            guess[self.act] = traj.q[i]
+            q = self.close(guess, t=t).q
+            if i == 0:
+                structure.require_determined(self.mech, structure.structure(self, q))
+            qd, qdd, sol, wrenches, loops = self.sample(q, traj.qd[i], traj.qdd[i], t=t)
+            out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches.ravel(), loops.ravel(),
+                                     sol.lam[n_loop:]])
+        return out
 
 
 _CACHE = {}
 
 
-def engine(mech):
-    """The cached `Engine` of a mechanism (keyed on its URDF text and yaml contents)."""
-    key = (mech.urdf_text, repr(mech))
+def engine(mech, gravity=None):
+    """The cached `Engine` of a mechanism under a gravity (default the mechanism's)."""
+    g = np.asarray(mech.gravity if gravity is None else gravity, dtype=float)
+    key = (mech.urdf_text, repr(mech), tuple(g.tolist()))  # repr: the yaml's contents
     if key not in _CACHE:
         if len(_CACHE) > 8:
             _CACHE.clear()
-        _CACHE[key] = Engine(mech)
+        _CACHE[key] = Engine(mech, g)
     return _CACHE[key]
 
 
@@ -243,15 +243,36 @@ def solve(mech, traj):
 
     Args:
         mech: The `Mechanism`.
-        traj: Trajectory with ``t`` (N,) [s] and ``q``, ``qd``, ``qdd`` (N, n_actuated) in
-            ``mech.actuated`` order [rad or m, /s, /s^2].
+        traj: Trajectory with ``t`` (N,) [s], ``q``, ``qd``, ``qdd`` (N, n_actuated) in
+            ``mech.actuated`` order [rad or m, /s, /s^2] and ``gravity`` (magnitude or None:
+            `description.effective_gravity`).
 
     Returns:
         Array (N, len(output_columns(mech))) in that column order (module docstring).
 
     Raises:
-        WorkspaceError: a sample cannot be closed, or the forces are inconsistent (time).
+        WorkspaceError: a sample cannot be closed, is singular, or its forces are
+            inconsistent (with its time).
+        InputError: idle directions or dependent actuators (the yaml's fault).
     """
-    table, _ = engine(mech).run(traj)
-    assert table.shape[1] == len(output_columns(mech))
-    return table
+    return engine(mech, effective_gravity(mech, getattr(traj, "gravity", None))).run(traj)
+
+
+def indeterminate_columns(mech):
+    """Output columns that move along the null space of [S J^T] at the assembled pose."""
+    e = engine(mech)
+    q = e.close(e.q_init).q
+    pairs = e.frame_pairs(q, np.zeros(e.m.nv))
+    _, jac = e.constraints(q, pairs)
+    sol = cl.solve_forces(e.selection, jac, np.zeros(e.m.nv))
+    cols = output_columns(mech)
+    n_loop = sum(e.rows)
+    prefix = len(mech.actuated) * 2 + 1
+    bad = set()
+    for v in sol.null_lam.T:  # the multipliers' part alone: no motion, no gravity
+        loops = e.loop_wrenches(v[:n_loop], pairs)
+        wrenches = e.joint_wrenches(np.zeros(e.m.nv), loops)
+        base = e.joint_wrenches(np.zeros(e.m.nv), np.zeros_like(loops))
+        moved = np.concatenate([(wrenches - base).ravel(), loops.ravel(), v[n_loop:]])
+        bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(moved) > 1e-8)}
+    return bad
