@@ -161,6 +161,7 @@ def forward_model(mm):
         InputError: A universal closure (MuJoCo has no equality for it).
     """
     spec = mm.spec.copy()
+    spec.option.jacobian = mujoco.mjtJacobian.mjJAC_DENSE  # efc_J as a dense (nefc, nv)
     eq, obj = mujoco.mjtEq, mujoco.mjtObj.mjOBJ_SITE
     for c in mm.mech.closures:
         a, b = f"loop{c.index}_a", f"loop{c.index}_b"
@@ -183,5 +184,5 @@ def forward_model(mm):
     for name in mm.mech.locked:
         value = float(mm.mech.initial_configuration.get(name, 0.0))
         spec.add_equality(type=eq.mjEQ_JOINT, objtype=mujoco.mjtObj.mjOBJ_JOINT, name1=name,
-                          data=[value, 0, 0, 0, 0] + [0.0] * 6, solref=SOLREF, solimp=SOLIMP)
+                          data=[value] + [0.0] * 11, solref=SOLREF, solimp=SOLIMP)
     return spec.compile()

@@ -203,10 +203,19 @@ class Engine:
         loops = self.loop_wrenches(sol.lam, pairs)
         return qd, qdd, sol, self.joint_wrenches(qdd, loops), loops
 
-    def run(self, traj):
-        """The section-9 table of a trajectory, shape (N, len(output_columns))."""
+    def run(self, traj, states=None):
+        """The section-9 table of a trajectory, shape (N, len(output_columns)).
+
+        Args:
+            traj: The trajectory (`solve`).
+            states: None, or a dict that receives the closed states ``q``, ``qd``, ``qdd``
+                (N, nv) in MuJoCo's coordinates (for the forward checks).
+        """
         n_loop = sum(self.rows)
         out = np.empty((len(traj.t), len(output_columns(self.mech))))
+        if states is not None:
+            for key in ("q", "qd", "qdd"):
+                states[key] = np.empty((len(traj.t), self.m.nv))
         q = qd = qdd = None
         for i, t in enumerate(traj.t):
             if q is None:
@@ -219,6 +228,8 @@ class Engine:
             if i == 0:
                 structure.require_determined(self.mech, structure.structure(self, q))
             qd, qdd, sol, wrenches, loops = self.sample(q, traj.qd[i], traj.qdd[i], t=t)
+            if states is not None:
+                states["q"][i], states["qd"][i], states["qdd"][i] = q, qd, qdd
             out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches.ravel(), loops.ravel(),
                                      sol.lam[n_loop:]])
         return out
