@@ -1,0 +1,229 @@
+"""The shared closed-loop core (`tripteron_rps.closed_loop`) over a leading sample axis.
+
+The same rows, drifts, wrench maps and minimum-norm solves as the per-sample functions of
+`closed_loop` (their docstrings hold the equations), for N samples at once with a fixed
+number of numpy calls: an engine's per-sample cost is then its own kinematics, not Python
+overhead. Each function is tested against a loop of the per-sample ones
+(tests/test_closed_loop_batch.py). Shapes: N samples, k closures, n coordinates; frames as
+stacked arrays ``pos (N, k, 3)``, ``rot (N, k, 3, 3)`` (axes as columns), ``jac (N, k, 6, n)``
+(rows [v; omega]), ``acc (N, k, 6)`` (classical accelerations at qdd = 0), for C_A and C_B.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .closed_loop import CONSISTENCY_RTOL, RANK_RTOL, ROWS, ClosedLoopError
+
+
+def _cross(a, b):
+    """Cross product over the last axis (np.cross is slow on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def rotvec(rot):
+    """Rotation vectors log(R) of rotation matrices (..., 3, 3) -> (..., 3) [rad].
+
+    Shepperd's quaternion extraction (the largest of w, x, y, z first: no loss near a half
+    turn), w >= 0, then theta = 2 atan2(|v|, w) along v / |v| (series 2 v / w near zero).
+    """
+    r = rot
+    tr = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
+    cand = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
+    big = np.argmax(cand, axis=-1)
+    s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cand, big[..., None], -1)[..., 0]
+                           - tr, 0.0))  # 2 |largest component| (times 2)
+    d21, d02, d10 = (r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
+                     r[..., 1, 0] - r[..., 0, 1])
+    s21, s02, s10 = (r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0],
+                     r[..., 1, 0] + r[..., 0, 1])
+    q = np.empty(r.shape[:-2] + (4,))  # (w, x, y, z) times 4 |largest| / 2, then normalised
+    cases = [(s, d21 / s, d02 / s, d10 / s), (d21 / s, s, s10 / s, s02 / s),
+             (d02 / s, s10 / s, s, s21 / s), (d10 / s, s02 / s, s21 / s, s)]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        for case, values in enumerate(cases):
+            mask = big == case
+            if np.any(mask):
+                q[mask] = np.stack([v[mask] for v in values], axis=-1)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    q *= np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    v = q[..., 1:]
+    nv = np.linalg.norm(v, axis=-1)
+    w = q[..., 0]
+    small = nv < 1e-8  # theta / |v| = 2 atan2(|v|, w) / |v| = 2 / w (1 + O(|v|^2))
+    scale = np.where(small, 2.0 / w, 2.0 * np.arctan2(nv, w) / np.where(small, 1.0, nv))
+    return v * scale[..., None]
+
+
+def _skew(v):
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
+
+
+def _jlog_inv(r):
+    """`closed_loop._jlog_inv` over (..., 3)."""
+    th = np.linalg.norm(r, axis=-1)
+    k = _skew(r)
+    kk = k @ k
+    small = th < 1e-6
+    safe = np.where(small, 1.0, th)
+    coef = np.where(small, 1.0 / 12.0,
+                    1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return np.eye(3) + 0.5 * k + coef[..., None, None] * kk
+
+
+def _z_to_w(w):
+    """`closed_loop._z_to_w` over (..., 3) -> (..., 2)."""
+    axis = np.stack([-w[..., 1], w[..., 0]], -1)
+    s = np.hypot(axis[..., 0], axis[..., 1])
+    angle = np.arctan2(s, w[..., 2])
+    return axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
+
+
+def closure_rows(kinds, pa, ra, ja, pb, rb, jb):
+    """(c (N, m), J (N, m, n)): `closed_loop.closure_rows` of every closure, stacked."""
+    dj = jb - ja
+    cs, js = [], []
+    for i, kind in enumerate(kinds):
+        cs.append(pb[:, i] - pa[:, i])
+        js.append(dj[:, i, :3])
+        r_a, r_b, dw = ra[:, i], rb[:, i], dj[:, i, 3:]
+        if kind == "6d":
+            r = rotvec(np.swapaxes(r_a, -1, -2) @ r_b)
+            cs.append(np.einsum("nij,nj->ni", r_a, r))
+            js.append(r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dw)
+        elif kind == "revolute":
+            cs.append(_z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
+            js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
+        elif kind == "universal":
+            cs.append(np.einsum("ni,ni->n", r_a[:, :, 0], r_b[:, :, 1])[:, None])
+            js.append(_cross(r_b[:, :, 1], r_a[:, :, 0])[:, None] @ dw)
+    return np.concatenate(cs, axis=1), np.concatenate(js, axis=1)
+
+
+def closure_drift(kinds, ra, ja, aa, rb, jb, ab, qd):
+    """Drift (N, m): `closed_loop.closure_drift` of every closure, stacked."""
+    out = []
+    om_a = np.einsum("nkij,nj->nki", ja[:, :, 3:], qd)
+    om_b = np.einsum("nkij,nj->nki", jb[:, :, 3:], qd)
+    for i, kind in enumerate(kinds):
+        out.append(ab[:, i, :3] - aa[:, i, :3])
+        dw = ab[:, i, 3:] - aa[:, i, 3:]
+        oa, ob = om_a[:, i], om_b[:, i]
+        if kind == "6d":
+            out.append(dw)
+        elif kind == "revolute":
+            u = np.swapaxes(ra[:, i, :, :2], -1, -2)  # (N, 2, 3)
+            out.append(np.einsum("npi,ni->np", u, dw)
+                       + np.einsum("npi,ni->np", _cross(oa[:, None], u), ob - oa))
+        elif kind == "universal":
+            x_a, y_b = ra[:, i, :, 0], rb[:, i, :, 1]
+            m_dot = _cross(_cross(ob, y_b), x_a) + _cross(y_b, _cross(oa, x_a))
+            out.append((np.einsum("ni,ni->n", _cross(y_b, x_a), dw)
+                        + np.einsum("ni,ni->n", m_dot, ob - oa))[:, None])
+    return np.concatenate(out, axis=1)
+
+
+def loop_wrenches(kinds, ra, rb, lam):
+    """Loop wrenches (N, k, 6), A on B about C_B's origin: `closed_loop.wrench_map` @ lambda."""
+    n = lam.shape[0]
+    out = np.zeros((n, len(kinds), 6))
+    start = 0
+    for i, kind in enumerate(kinds):
+        lk = lam[:, start:start + ROWS[kind]]
+        start += ROWS[kind]
+        out[:, i, :3] = lk[:, :3]
+        if kind == "6d":
+            out[:, i, 3:] = lk[:, 3:]
+        elif kind == "revolute":
+            out[:, i, 3:] = np.einsum("nij,nj->ni", ra[:, i, :, :2], lk[:, 3:])
+        elif kind == "universal":
+            out[:, i, 3:] = _cross(rb[:, i, :, 1], ra[:, i, :, 0]) * lk[:, 3:]
+    return out
+
+
+def min_norm(a, b):
+    """`closed_loop.min_norm` over (N, r, c), (N, r): (x, rank, s, vt, residual, scale).
+
+    The rank is decided per sample; x uses each sample's own rank.
+    """
+    u, s, vt = np.linalg.svd(a)
+    rank = np.sum(s > RANK_RTOL * s[:, :1], axis=1)
+    keep = np.arange(s.shape[1])[None] < rank[:, None]
+    inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    coef = np.einsum("nri,nr->ni", u[:, :, :s.shape[1]], b) * inv
+    x = np.einsum("nij,ni->nj", vt[:, :s.shape[1]], coef)
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
+    scale = np.maximum(np.linalg.norm(b, axis=1), s[:, 0] * np.linalg.norm(x, axis=1))
+    return x, rank, s, vt, residual, scale
+
+
+def _inconsistent(residual, scale):
+    return (residual > CONSISTENCY_RTOL * scale) & (scale != 0.0)
+
+
+def rates(jac, active, free, rate_active, bias=None):
+    """`closed_loop.rates` over N samples: (N, n); raises at the first bad sample.
+
+    Raises:
+        ClosedLoopError: (message, sample index in ``.args[1]``) as the per-sample function.
+    """
+    n = jac.shape[0]
+    x = np.zeros((n, jac.shape[2]))
+    x[:, active] = rate_active
+    rhs = -np.einsum("nmi,ni->nm", jac[:, :, active], rate_active)
+    if bias is not None:
+        rhs = rhs - bias
+    sol, rank, _, _, residual, scale = min_norm(jac[:, :, free], rhs)
+    bad = np.flatnonzero(rank < len(free))
+    if bad.size:
+        raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
+                              f"constraint Jacobian has rank {rank[bad[0]]} < {len(free)}",
+                              int(bad[0]))
+    bad = np.flatnonzero(_inconsistent(residual, scale))
+    if bad.size:
+        i = int(bad[0])
+        raise ClosedLoopError(f"the constraint rows disagree: residual {residual[i]:.3g} of "
+                              f"scale {scale[i]:.3g}", i)
+    x[:, free] = sol
+    return x
+
+
+def solve_forces(selection, jac, b):
+    """`closed_loop.solve_forces` over N samples.
+
+    Returns:
+        (tau (N, n_act), lam (N, m), null_lam (N, m, k) or None when k differs between
+        samples, cond (N,), rank (N,)).
+
+    Raises:
+        ClosedLoopError: (message, sample index) as the per-sample function.
+    """
+    n, n_act = jac.shape[0], selection.shape[1]
+    a = np.concatenate([np.broadcast_to(selection, (n,) + selection.shape),
+                        np.swapaxes(jac, 1, 2)], axis=2)
+    x, rank, s, vt, residual, scale = min_norm(a, b)
+    bad = np.flatnonzero(_inconsistent(residual, scale))
+    if bad.size:
+        i = int(bad[0])
+        raise ClosedLoopError(f"[S J^T] x = M qdd + h has no solution: residual "
+                              f"{residual[i]:.3g} relative to |b| = "
+                              f"{np.linalg.norm(b[i]):.3g} (the actuators cannot hold the "
+                              "motion)", i)
+    for i in range(n) if np.any(rank != rank[0]) else ():  # per sample when ranks differ
+        if np.abs(vt[i, rank[i]:, :n_act]).max(initial=0.0) > 1e-6:
+            raise ClosedLoopError("the actuator forces are not unique: dependent actuators", i)
+    null = None
+    if np.all(rank == rank[0]):
+        null = np.swapaxes(vt[:, rank[0]:], 1, 2)
+        tau_null = null[:, :n_act]
+        if tau_null.size and np.abs(tau_null).max() > 1e-6:
+            i = int(np.argmax(np.abs(tau_null).max(axis=(1, 2))))
+            raise ClosedLoopError("the actuator forces are not unique: dependent actuators", i)
+        null = null[:, n_act:]
+    cond = s[:, 0] / s[np.arange(n), np.maximum(rank, 1) - 1]
+    return x[:, :n_act], x[:, n_act:], null, np.where(rank > 0, cond, np.inf), rank
