@@ -119,3 +119,26 @@ def test_inconsistent_forces_name_the_sample():
     with pytest.raises(cl.ClosedLoopError) as err:
         cb.solve_forces(selection, jac, b)
     assert err.value.args[1] == 1
+
+
+def test_batched_newton_matches_the_per_sample_newton():
+    """Newton on a set of nonlinear systems, from the same starts, reaches the same roots."""
+    rng = np.random.default_rng(5)
+    a = rng.normal(size=(4, 3, 3)) + 3 * np.eye(3)
+    target = rng.normal(size=(4, 3))
+
+    def evaluate_one(i):
+        return lambda q: (a[i] @ np.sin(q) - target[i] * 0.3,
+                          a[i] * np.cos(q)[None, :])
+
+    def evaluate(q):
+        return (np.einsum("nij,nj->ni", a, np.sin(q)) - target * 0.3,
+                a * np.cos(q)[:, None, :])
+
+    q0 = np.zeros((4, 3))
+    free = np.arange(3)
+    q, err, c, _ = cb.newton(evaluate, q0, free, tol=1e-14)
+    for i in range(4):
+        one = cl.newton(evaluate_one(i), q0[i], free, tol=1e-14)
+        assert np.abs(q[i] - one.q).max() <= 1e-12 and err[i] <= 1e-14
+        assert np.abs(c[i]).max() == err[i]

@@ -26,31 +26,36 @@ def _cross(a, b):
 def rotvec(rot):
     """Rotation vectors log(R) of rotation matrices (..., 3, 3) -> (..., 3) [rad].
 
-    Shepperd's quaternion extraction (the largest of w, x, y, z first: no loss near a half
-    turn), w >= 0, then theta = 2 atan2(|v|, w) along v / |v| (series 2 v / w near zero).
+    Shepperd's quaternion extraction (the largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2 first: no
+    loss near a half turn), w >= 0, then theta = 2 atan2(|v|, w) along v / |v| (2 v / w near
+    zero). When w is the largest everywhere (rotations under 2 pi / 3: closed or nearly
+    closed loops) only that case is computed.
     """
     r = rot
     tr = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
     cand = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
     big = np.argmax(cand, axis=-1)
-    s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cand, big[..., None], -1)[..., 0]
-                           - tr, 0.0))  # 2 |largest component| (times 2)
     d21, d02, d10 = (r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
                      r[..., 1, 0] - r[..., 0, 1])
-    s21, s02, s10 = (r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0],
-                     r[..., 1, 0] + r[..., 0, 1])
-    q = np.empty(r.shape[:-2] + (4,))  # (w, x, y, z) times 4 |largest| / 2, then normalised
-    cases = [(s, d21 / s, d02 / s, d10 / s), (d21 / s, s, s10 / s, s02 / s),
-             (d02 / s, s10 / s, s, s21 / s), (d10 / s, s02 / s, s21 / s, s)]
-    with np.errstate(divide="ignore", invalid="ignore"):
+    if np.all(big == 0):
+        s = np.sqrt(1.0 + tr)  # = 2 w
+        q = np.stack([s, d21 / s, d02 / s, d10 / s], axis=-1)
+    else:
+        s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cand, big[..., None],
+                                                              -1)[..., 0] - tr, 0.0))
+        s21, s02, s10 = (r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0],
+                         r[..., 1, 0] + r[..., 0, 1])
+        q = np.empty(r.shape[:-2] + (4,))  # (w, x, y, z) up to a positive factor
+        cases = [(s, d21 / s, d02 / s, d10 / s), (d21 / s, s, s10 / s, s02 / s),
+                 (d02 / s, s10 / s, s, s21 / s), (d10 / s, s02 / s, s21 / s, s)]
         for case, values in enumerate(cases):
             mask = big == case
             if np.any(mask):
                 q[mask] = np.stack([v[mask] for v in values], axis=-1)
+        q *= np.where(q[..., :1] < 0.0, -1.0, 1.0)
     q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    q *= np.where(q[..., :1] < 0.0, -1.0, 1.0)
     v = q[..., 1:]
-    nv = np.linalg.norm(v, axis=-1)
+    nv = np.sqrt(np.sum(v * v, axis=-1))
     w = q[..., 0]
     small = nv < 1e-8  # theta / |v| = 2 atan2(|v|, w) / |v| = 2 / w (1 + O(|v|^2))
     scale = np.where(small, 2.0 / w, 2.0 * np.arctan2(nv, w) / np.where(small, 1.0, nv))
@@ -84,8 +89,13 @@ def _z_to_w(w):
     return axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
 
 
-def closure_rows(kinds, pa, ra, ja, pb, rb, jb):
-    """(c (N, m), J (N, m, n)): `closed_loop.closure_rows` of every closure, stacked."""
+def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
+    """(c (N, m), J (N, m, n)): `closed_loop.closure_rows` of every closure, stacked.
+
+    With ``velocity_rows`` a 6d closure's J is its velocity rows [v_B - v_A; omega_B -
+    omega_A], as every other kind's: dc/dq where the closure holds (c = 0), a cheaper
+    Jacobian for Newton's intermediate steps (the root and the rates are unchanged).
+    """
     dj = jb - ja
     cs, js = [], []
     for i, kind in enumerate(kinds):
@@ -95,7 +105,7 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb):
         if kind == "6d":
             r = rotvec(np.swapaxes(r_a, -1, -2) @ r_b)
             cs.append(np.einsum("nij,nj->ni", r_a, r))
-            js.append(r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dw)
+            js.append(dw if velocity_rows else r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dw)
         elif kind == "revolute":
             cs.append(_z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
             js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
@@ -146,28 +156,50 @@ def loop_wrenches(kinds, ra, rb, lam):
     return out
 
 
-def min_norm(a, b):
+def min_norm(a, b, *, rank_needed=True):
     """`closed_loop.min_norm` over (N, r, c), (N, r): (x, rank, s, vt, residual, scale).
 
-    The rank is decided per sample; x uses each sample's own rank.
+    The rank is decided per sample; x uses each sample's own rank. A square system of full
+    rank in every sample (its only solution is the minimum-norm one) is solved by LU, with
+    the singular values alone for the rank (``vt`` is then None: no null space); with
+    ``rank_needed=False`` (a Newton step) not even those.
     """
+    n, rows, cols = a.shape
+    if rows == cols:
+        try:
+            x = np.linalg.solve(a, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            x = None
+        if x is not None and not rank_needed:
+            return x, None, None, None, None, None
+        if x is not None:
+            s = np.linalg.svd(a, compute_uv=False)
+            rank = np.sum(s > RANK_RTOL * s[:, :1], axis=1)
+            if np.all(rank == cols):
+                return x, rank, s, None, *_residual_scale(a, b, x, s)
     u, s, vt = np.linalg.svd(a)
     rank = np.sum(s > RANK_RTOL * s[:, :1], axis=1)
     keep = np.arange(s.shape[1])[None] < rank[:, None]
     inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
     coef = np.einsum("nri,nr->ni", u[:, :, :s.shape[1]], b) * inv
     x = np.einsum("nij,ni->nj", vt[:, :s.shape[1]], coef)
+    return x, rank, s, vt, *_residual_scale(a, b, x, s)
+
+
+def _residual_scale(a, b, x, s):
     residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
-    scale = np.maximum(np.linalg.norm(b, axis=1), s[:, 0] * np.linalg.norm(x, axis=1))
-    return x, rank, s, vt, residual, scale
+    return residual, np.maximum(np.linalg.norm(b, axis=1), s[:, 0] * np.linalg.norm(x, axis=1))
 
 
 def _inconsistent(residual, scale):
     return (residual > CONSISTENCY_RTOL * scale) & (scale != 0.0)
 
 
-def rates(jac, active, free, rate_active, bias=None):
+def rates(jac, active, free, rate_active, bias=None, *, full_rank=False):
     """`closed_loop.rates` over N samples: (N, n); raises at the first bad sample.
+
+    ``full_rank=True``: the caller has checked that the free block has full column rank in
+    every sample (e.g. by the singularity measure), so its rank is not decided again.
 
     Raises:
         ClosedLoopError: (message, sample index in ``.args[1]``) as the per-sample function.
@@ -178,8 +210,11 @@ def rates(jac, active, free, rate_active, bias=None):
     rhs = -np.einsum("nmi,ni->nm", jac[:, :, active], rate_active)
     if bias is not None:
         rhs = rhs - bias
-    sol, rank, _, _, residual, scale = min_norm(jac[:, :, free], rhs)
-    bad = np.flatnonzero(rank < len(free))
+    sol, rank, _, _, residual, scale = min_norm(jac[:, :, free], rhs,
+                                                rank_needed=not full_rank)
+    if residual is None:
+        residual, scale = _residual_scale(jac[:, :, free], rhs, sol, np.zeros((n, 1)))
+    bad = np.flatnonzero(rank < len(free)) if rank is not None else np.zeros(0, dtype=int)
     if bad.size:
         raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
                               f"constraint Jacobian has rank {rank[bad[0]]} < {len(free)}",
@@ -214,6 +249,10 @@ def solve_forces(selection, jac, b):
                               f"{residual[i]:.3g} relative to |b| = "
                               f"{np.linalg.norm(b[i]):.3g} (the actuators cannot hold the "
                               "motion)", i)
+    if vt is None:  # full rank everywhere: unique, no null space
+        null = np.zeros((n, jac.shape[1], 0))
+        cond = s[:, 0] / s[:, -1]
+        return x[:, :n_act], x[:, n_act:], null, cond, rank
     for i in range(n) if np.any(rank != rank[0]) else ():  # per sample when ranks differ
         if np.abs(vt[i, rank[i]:, :n_act]).max(initial=0.0) > 1e-6:
             raise ClosedLoopError("the actuator forces are not unique: dependent actuators", i)
@@ -227,3 +266,41 @@ def solve_forces(selection, jac, b):
         null = null[:, n_act:]
     cond = s[:, 0] / s[np.arange(n), np.maximum(rank, 1) - 1]
     return x[:, :n_act], x[:, n_act:], null, np.where(rank > 0, cond, np.inf), rank
+
+
+def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
+    """`closed_loop.newton` on N independent problems at once (samples of a trajectory).
+
+    The same minimum-norm steps, clipped to `max_step` per sample; a sample stops moving once
+    its max |c| <= tol.
+
+    Args:
+        evaluate: ``evaluate(q (N, n)) -> (c (N, m), J (N, m, n))``.
+        q0: Starts, shape (N, n).
+        free: Indices of the coordinates Newton moves.
+
+    Returns:
+        (q (N, n), max |c| (N,), c (N, m), J (N, m, n)) at the returned q: the best iterate
+        of each sample.
+    """
+    q = np.array(q0, dtype=float)
+    best_q, best_err = q.copy(), np.full(q.shape[0], np.inf)
+    best_c = best_j = None
+    for it in range(max_iter + 1):
+        c, j = evaluate(q)
+        err = np.abs(c).max(axis=1) if c.shape[1] else np.zeros(q.shape[0])
+        better = err < best_err
+        if best_c is None:
+            best_c, best_j = c.copy(), j.copy()
+        best_q[better], best_err[better] = q[better], err[better]
+        best_c[better], best_j[better] = c[better], j[better]
+        todo = err > tol
+        if not todo.any() or it == max_iter:
+            break
+        step = -min_norm(j[todo][:, :, free], c[todo], rank_needed=False)[0]
+        norm = np.linalg.norm(step, axis=1, keepdims=True)
+        step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))
+        moved = q[todo]
+        moved[:, free] += step
+        q[todo] = moved
+    return best_q, best_err, best_c, best_j

@@ -2,13 +2,16 @@
 
 The model is `mujoco_build.build` (the URDF tree, massless chains merged exactly, a site per
 closure frame, no equality). Every solve is the shared core's (`tripteron_rps.closed_loop`),
-fed with MuJoCo's kinematics and dynamics; per sample, in MuJoCo's coordinates:
+fed with MuJoCo's kinematics and dynamics, in MuJoCo's coordinates. Newton runs sample by
+sample (warm starts); every other solve runs on all samples at once
+(`tripteron_rps.closed_loop_batch`, the core's functions over a sample axis), between
+per-sample passes that call only the MuJoCo stages each needs (`mujoco_passes`' pattern):
 
 1. Kinematics: the actuated joints from the trajectory, the passive ones by the core's
    Newton (`closed_loop.newton`) on its closure rows (`closed_loop.closure_rows`) from
    MuJoCo's site poses (``mj_kinematics``) and site Jacobians (``mj_jacSite``), plus the
    lock rows q_j = q_j0. Sample 0 starts from the initial configuration (the section-9
-   assembly), later ones from the previous sample's second-order Taylor step.
+   assembly), later ones from the cubic extrapolation of the last four solutions.
 2. Rates: J qd = 0 and J qdd + drift = 0 with the actuated rates given
    (`closed_loop.rates`); the drift from the sites' classical accelerations at qdd = 0,
    ``mj_jacDot`` times qd (`closed_loop.closure_drift`). Tree inverse dynamics
@@ -31,21 +34,24 @@ import mujoco
 import numpy as np
 
 from tripteron_rps import closed_loop as cl
+from tripteron_rps import closed_loop_batch as cb
 from tripteron_rps.engines import mujoco_build
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.mechanism import structure
 from tripteron_rps.mechanism.description import effective_gravity, output_columns
 
-#: Newton tolerance on every closure and lock row [m or rad] (the Pinocchio engine's).
-NEWTON_TOL = 1e-12
+#: Newton tolerance on every closure and lock row [m or rad] (the Pinocchio engine's), and
+#: the target Newton aims at first (a few ulp of metre-sized coordinates: from the
+#: extrapolated start one step gets near 1e-12, a second one to round-off, which keeps the
+#: forces of centimetre-sized models at relative round-off too).
+NEWTON_TOL, NEWTON_TARGET = 1e-12, 1e-14
+#: Samples solved together by the batched Newton (extrapolated up to BLOCK steps ahead).
+BLOCK = 16
 
 
 def _shift(force, moment, src, dst):
-    """Moment about `dst` of a wrench given about `src`: m + (src - dst) x f, shape (n, 3)."""
-    r = src - dst
-    return moment + np.stack([r[:, 1] * force[:, 2] - r[:, 2] * force[:, 1],
-                              r[:, 2] * force[:, 0] - r[:, 0] * force[:, 2],
-                              r[:, 0] * force[:, 1] - r[:, 1] * force[:, 0]], axis=1)
+    """Moment about `dst` of a wrench given about `src`: m + (src - dst) x f, (..., 3)."""
+    return moment + cb._cross(src - dst, force)
 
 
 class Engine:
@@ -67,52 +73,44 @@ class Engine:
         self.kinds = [c.kind for c in mech.closures]
         self.rows = [cl.ROWS[k] for k in self.kinds]
         self.k = len(self.kinds)
+        self.n_loop = sum(self.rows)
         self._jac = np.zeros((2 * self.k, 6, m.nv))
         self._jdot = np.zeros((2 * self.k, 6, m.nv))
         self._lock_rows = np.zeros((mm.locked.size, m.nv))
         self._lock_rows[np.arange(mm.locked.size), mm.locked] = 1.0
         self.root = m.body_rootid[mm.child_body]
-        self._xfrc = np.zeros((m.nbody, 6))
 
     # -- kinematics ------------------------------------------------------------------------
-    def frame_pairs(self, q, qd=None):
-        """(Frame A, Frame B) per closure at qpos q (with ``acc`` at qdd = 0 when qd given)."""
-        m, d, jac, k = self.m, self.d, self._jac, self.k
+    def frames(self, q):
+        """Site origins (2k, 3) [m], axes (2k, 3, 3), Jacobians (2k, 6, nv) at qpos q.
+
+        C_A sites first; the arrays are views of reused buffers (copy to keep them).
+        """
+        m, d, jac = self.m, self.d, self._jac
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        sites = self.mm.sites
-        for i, s in enumerate(sites):
+        for i, s in enumerate(self.mm.sites):
             mujoco.mj_jacSite(m, d, jac[i, :3], jac[i, 3:], s)
-        acc = [None] * (2 * k)
-        if qd is not None:
-            d.qvel[:] = qd
-            mujoco.mj_comVel(m, d)
-            jdot = self._jdot
-            for i, (s, b) in enumerate(zip(sites, self.mm.site_body, strict=True)):
-                mujoco.mj_jacDot(m, d, jdot[i, :3], jdot[i, 3:], d.site_xpos[s], b)
-            acc = list(np.dot(jdot, qd))
-        pos, rot = d.site_xpos[sites].copy(), d.site_xmat[sites].reshape(-1, 3, 3).copy()
-        frames = [cl.Frame(rot[i], pos[i], jac[i].copy(), acc[i]) for i in range(2 * k)]
-        return list(zip(frames[:k], frames[k:], strict=True))
+        sites = self.mm.sites
+        return d.site_xpos[sites], d.site_xmat[sites].reshape(-1, 3, 3), jac
 
-    def constraints(self, q, pairs=None):
-        """c(q) and J (rows: closures in yaml order, then the locks)."""
-        pairs = self.frame_pairs(q) if pairs is None else pairs
-        cs, js = [], []
-        for kind, (fa, fb) in zip(self.kinds, pairs, strict=True):
-            r, j = cl.closure_rows(kind, fa, fb)
-            cs.append(r)
-            js.append(j)
-        cs.append(q[self.mm.locked] - self.q_lock)
-        js.append(self._lock_rows)
-        return np.concatenate(cs), np.concatenate(js)
+    def rows_batch(self, q, pos, rot, jac, velocity_rows=False):
+        """The rows c (N, m) and J (N, m, nv) of N samples' frames (closures, then the locks)."""
+        k = self.k
+        c, j = cb.closure_rows(self.kinds, pos[:, :k], rot[:, :k], jac[:, :k], pos[:, k:],
+                               rot[:, k:], jac[:, k:], velocity_rows=velocity_rows)
+        n = q.shape[0]
+        c = np.concatenate([c, q[:, self.mm.locked] - self.q_lock], axis=1)
+        j = np.concatenate([j, np.broadcast_to(self._lock_rows, (n,) + self._lock_rows.shape)],
+                           axis=1)
+        return c, j
 
-    def drift(self, qd, pairs):
-        """Drift of every row (locks: 0) from frames with accelerations."""
-        parts = [cl.closure_drift(kind, fa, fb, qd)
-                 for kind, (fa, fb) in zip(self.kinds, pairs, strict=True)]
-        return np.concatenate(parts + [np.zeros(self.q_lock.size)])
+    def constraints(self, q):
+        """c(q) (m,) and J (m, nv) at one configuration (the batch rows of one sample)."""
+        pos, rot, jac = self.frames(q)
+        c, j = self.rows_batch(q[None], pos[None], rot[None], jac[None])
+        return c[0], j[0]
 
     def closure_residuals(self, res):
         """Max |c| per closure (yaml order) from the stacked residual."""
@@ -124,7 +122,7 @@ class Engine:
 
     def close(self, q0, t=None):
         """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
-        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL)
+        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TARGET)
         if result.residual_max > NEWTON_TOL:
             bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
                    f"{r:.3g}" for c, r in zip(self.mech.closures,
@@ -134,74 +132,112 @@ class Engine:
                 bad or [f"locks residual {result.residual_max:.3g}"]), t=t)
         return result
 
-    # -- dynamics --------------------------------------------------------------------------
-    def loop_wrenches(self, lam, pairs):
-        """Loop wrenches (k, 6): A on B, world axes, about C_B's origin [N, N m]."""
-        out, k = np.zeros((self.k, 6)), 0
-        for n, (kind, (fa, fb)) in enumerate(zip(self.kinds, pairs, strict=True)):
-            out[n] = cl.wrench_map(kind, fa, fb) @ lam[k:k + cl.ROWS[kind]]
-            k += cl.ROWS[kind]
-        return out
+    def frames_batch(self, q):
+        """`frames` of N configurations: pos (N, 2k, 3), rot (N, 2k, 3, 3), jac (N, 2k, 6, nv)."""
+        n = q.shape[0]
+        pos = np.empty((n, 2 * self.k, 3))
+        rot = np.empty((n, 2 * self.k, 3, 3))
+        jac = np.empty((n, 2 * self.k, 6, self.m.nv))
+        for i in range(n):
+            pos[i], rot[i], jac[i] = self.frames(q[i])
+        return pos, rot, jac
 
-    def joint_wrenches(self, qdd, loops):
-        """Tree joint wrenches, parent on child, world axes, about the joint origins.
+    def closure_pass(self, traj):
+        """Pass 1: the closed configuration of every sample (N, nq) and its frames.
 
-        Needs positions and velocities in `self.d` (`frame_pairs` with qd).
+        Sample 0 by `close` from the initial configuration; then blocks of `BLOCK` samples,
+        each started from the extrapolation of the last four solutions
+        (`extrapolate`) and solved together (`closed_loop_batch.newton`). A sample the block
+        leaves above the tolerance is redone alone by `close` from the previous sample's
+        solution (`close` names the closures if that fails too).
+        """
+        n = len(traj.t)
+        q = np.empty((n, self.m.nq))
+        guess = self.q_init.copy()
+        guess[self.act] = traj.q[0]
+        q[0] = self.close(guess, t=float(traj.t[0])).q
+        structure.require_determined(self.mech, structure.structure(self, q[0]))
+        for start in range(1, n, BLOCK):
+            block = slice(start, min(start + BLOCK, n))
+            guess = extrapolate(traj.t[:start], q[:start], traj.t[block])
+            guess[:, self.act] = traj.q[block]
+            q[block], err, _, _ = cb.newton(
+                lambda x: self.rows_batch(x, *self.frames_batch(x), velocity_rows=True), guess,
+                self.free,
+                tol=NEWTON_TARGET, max_iter=8)
+            for i in np.flatnonzero(err > NEWTON_TOL) + start:  # alone, from the previous one
+                retry = q[i - 1].copy()
+                retry[self.act] = traj.q[i]
+                q[i] = self.close(retry, t=float(traj.t[i])).q
+        return (q, *self.frames_batch(q))
 
-        Args:
-            qdd: The sample's accelerations (nv,).
-            loops: Loop wrenches (k, 6) [N, N m].
+    # -- the passes ------------------------------------------------------------------------
+    def dynamics_pass(self, q, qd):
+        """Pass 2: Jdot qd at the sites, M, bias h and the sites' body CoMs.
 
         Returns:
-            shape (n_joints, 6) in URDF order: [fx, fy, fz, mx, my, mz] [N, N m].
+            (acc (N, 2k, 6), M (N, nv, nv), h (N, nv) [N, N m], xipos (N, 2k, 3) [m]).
+        """
+        m, d, jdot = self.m, self.d, self._jdot
+        n = q.shape[0]
+        acc = np.empty((n, 2 * self.k, 6))
+        mass = np.zeros((n, m.nv, m.nv))
+        bias = np.empty((n, m.nv))
+        xipos = np.empty((n, 2 * self.k, 3))
+        sites, bodies = self.mm.sites, self.mm.site_body
+        for i in range(n):
+            d.qpos[:], d.qvel[:] = q[i], qd[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_crb(m, d)
+            mujoco.mj_comVel(m, d)
+            for j, (s, b) in enumerate(zip(sites, bodies, strict=True)):
+                mujoco.mj_jacDot(m, d, jdot[j, :3], jdot[j, 3:], d.site_xpos[s], b)
+            acc[i] = np.dot(jdot, qd[i])
+            mujoco.mj_fullM(m, d, mass[i])
+            mujoco.mj_rne(m, d, 0, bias[i])  # C(q, qd) qd + g(q), qacc = 0
+            xipos[i] = d.xipos[bodies]
+        return acc, mass, bias, xipos
+
+    def wrench_pass(self, q, qd, qdd, loops, site_pos, xipos):
+        """Pass 3: tree joint wrenches (N, n_joints, 6), parent on child, world, at the origins.
+
+        Each loop wrench (A on B about C_B's origin) goes to B and its opposite to A as
+        ``xfrc_applied`` [force; torque about the body's CoM xipos (N, 2k, 3)];
+        ``mj_rnePostConstraint`` gives ``cfrc_int`` [moment; force] about the root's subtree
+        CoM, moved to the joint origins (`mujoco_build.joint_origins`' rule).
         """
         m, d, mm, k = self.m, self.d, self.mm, self.k
-        xfrc = self._xfrc
-        xfrc[:] = 0.0
-        if k:  # [force; torque] at each body's CoM xipos
-            centre = d.site_xpos[mm.sites[k:]]  # C_B origins (= C_A's when closed)
-            body_a, body_b = mm.site_body[:k], mm.site_body[k:]
-            force, moment = loops[:, :3], loops[:, 3:]
-            np.add.at(xfrc, body_b, np.concatenate(
-                [force, _shift(force, moment, centre, d.xipos[body_b])], axis=1))
-            np.add.at(xfrc, body_a, -np.concatenate(
-                [force, _shift(force, moment, centre, d.xipos[body_a])], axis=1))
-        d.xfrc_applied[:] = xfrc
-        d.qacc[:] = qdd
-        mujoco.mj_rnePostConstraint(m, d)
+        n = q.shape[0]
+        xfrc = np.zeros((n, m.nbody, 6))
+        for c in range(k):  # B gets the wrench, A its opposite (same body: they cancel)
+            f, mo, centre = loops[:, c, :3], loops[:, c, 3:], site_pos[:, k + c]
+            for side, sign in ((k + c, 1.0), (c, -1.0)):
+                body = mm.site_body[side]
+                xfrc[:, body, :3] += sign * f
+                xfrc[:, body, 3:] += sign * _shift(f, mo, centre, xipos[:, side])
+        n_j = mm.child_body.size
+        cfrc, com = np.empty((n, n_j, 6)), np.empty((n, n_j, 3))
+        anchor, axis = np.empty((n, n_j, 3)), np.empty((n, n_j, 3))
+        ids = mm.joint_ids
+        for i in range(n):
+            d.qpos[:], d.qvel[:] = q[i], qd[i]
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_comVel(m, d)
+            d.qacc[:] = qdd[i]
+            d.xfrc_applied[:] = xfrc[i]
+            mujoco.mj_rnePostConstraint(m, d)
+            cfrc[i], com[i] = d.cfrc_int[mm.child_body], d.subtree_com[self.root]
+            anchor[i], axis[i] = d.xanchor[ids], d.xaxis[ids]
         d.xfrc_applied[:] = 0.0
-        cfrc = d.cfrc_int[mm.child_body]
-        out = np.empty((mm.child_body.size, 6))
-        out[:, :3] = cfrc[:, 3:]
-        out[:, 3:] = _shift(cfrc[:, 3:], cfrc[:, :3], d.subtree_com[self.root],
-                            mujoco_build.joint_origins(mm, d))
+        origins = anchor  # hinges: the anchor; slides: moved along the axis by q
+        if mm.slide.any():
+            origins[:, mm.slide] += axis[:, mm.slide] * q[:, m.jnt_qposadr[ids[mm.slide]], None]
+        out = np.empty_like(cfrc)
+        out[..., :3] = cfrc[..., 3:]
+        out[..., 3:] = _shift(cfrc[..., 3:], cfrc[..., :3], com, origins)
         return out
-
-    def sample(self, q, qd_act, qdd_act, t=None):
-        """Rates, forces and wrenches at one closed configuration q.
-
-        Returns:
-            (qd, qdd, ForceSolution, joint wrenches (n_joints, 6) URDF order, loop wrenches
-            (k, 6)).
-        """
-        pairs = self.frame_pairs(q)
-        _, jac = self.constraints(q, pairs)
-        measure = cl.singularity_measure(jac[:, self.free])
-        if measure < cl.SINGULAR_RTOL:
-            raise WorkspaceError(f"singular pose: the passive block's s_min/s_max = "
-                                 f"{measure:.3g} < {cl.SINGULAR_RTOL:g}", t=t)
-        try:
-            qd = cl.rates(jac, self.act, self.free, qd_act)
-            pairs = self.frame_pairs(q, qd)
-            qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(qd, pairs))
-            self.d.qacc[:] = qdd
-            b = np.zeros(self.m.nv)
-            mujoco.mj_rne(self.m, self.d, 1, b)
-            sol = cl.solve_forces(self.selection, jac, b)
-        except cl.ClosedLoopError as exc:
-            raise WorkspaceError(str(exc), t=t) from None
-        loops = self.loop_wrenches(sol.lam, pairs)
-        return qd, qdd, sol, self.joint_wrenches(qdd, loops), loops
 
     def run(self, traj, states=None):
         """The section-9 table of a trajectory, shape (N, len(output_columns)).
@@ -211,42 +247,95 @@ class Engine:
             states: None, or a dict that receives the closed states ``q``, ``qd``, ``qdd``
                 (N, nv) in MuJoCo's coordinates (for the forward checks).
         """
-        n_loop = sum(self.rows)
-        out = np.empty((len(traj.t), len(output_columns(self.mech))))
+        k = self.k
+        q, pos, rot, jac = self.closure_pass(traj)
+        _, j_c = self.rows_batch(q, pos, rot, jac)
+        try:
+            measure = np.linalg.svd(j_c[:, :, self.free], compute_uv=False)
+            measure = measure[:, -1] / measure[:, 0] if j_c.shape[1] >= self.free.size \
+                else np.zeros(len(traj.t))
+            bad = np.flatnonzero(measure < cl.SINGULAR_RTOL)
+            if bad.size:
+                raise cl.ClosedLoopError(f"singular pose: the passive block's s_min/s_max = "
+                                         f"{measure[bad[0]]:.3g} < {cl.SINGULAR_RTOL:g}",
+                                         int(bad[0]))
+            qd = cb.rates(j_c, self.act, self.free, traj.qd, full_rank=True)
+            acc, mass, bias, xipos = self.dynamics_pass(q, qd)
+            drift = cb.closure_drift(self.kinds, rot[:, :k], jac[:, :k], acc[:, :k],
+                                     rot[:, k:], jac[:, k:], acc[:, k:], qd)
+            drift = np.concatenate([drift, np.zeros((len(traj.t), self.q_lock.size))], axis=1)
+            qdd = cb.rates(j_c, self.act, self.free, traj.qdd, bias=drift, full_rank=True)
+            b = np.einsum("nij,nj->ni", mass, qdd) + bias
+            tau, lam, _, _, _ = cb.solve_forces(self.selection, j_c, b)
+        except cl.ClosedLoopError as exc:
+            raise WorkspaceError(exc.args[0], t=float(traj.t[exc.args[1]])) from None
+        loops = cb.loop_wrenches(self.kinds, rot[:, :k], rot[:, k:], lam[:, :self.n_loop])
+        wrenches = self.wrench_pass(q, qd, qdd, loops, pos, xipos)
+        n = len(traj.t)
         if states is not None:
-            for key in ("q", "qd", "qdd"):
-                states[key] = np.empty((len(traj.t), self.m.nv))
-        q = qd = qdd = None
-        for i, t in enumerate(traj.t):
-            if q is None:
-                guess = self.q_init.copy()
-            else:  # second-order predictor from the previous sample
-                dt = t - traj.t[i - 1]
-                guess = q + qd * dt + 0.5 * qdd * dt * dt
-            guess[self.act] = traj.q[i]
-            q = self.close(guess, t=t).q
-            if i == 0:
-                structure.require_determined(self.mech, structure.structure(self, q))
-            qd, qdd, sol, wrenches, loops = self.sample(q, traj.qd[i], traj.qdd[i], t=t)
-            if states is not None:
-                states["q"][i], states["qd"][i], states["qdd"][i] = q, qd, qdd
-            out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches.ravel(), loops.ravel(),
-                                     sol.lam[n_loop:]])
-        return out
+            states.update(q=q, qd=qd, qdd=qdd)
+        return np.concatenate([traj.t[:, None], traj.q, tau, wrenches.reshape(n, -1),
+                               loops.reshape(n, -1), lam[:, self.n_loop:]], axis=1)
+
+    def indeterminate(self):
+        """Output columns that move along the null space of [S J^T] at the initial pose."""
+        q = self.close(self.q_init).q
+        pos, rot, jac = (x[None].copy() for x in self.frames(q))
+        xipos = self.d.xipos[self.mm.site_body][None].copy()
+        _, j_c = self.rows_batch(q[None], pos, rot, jac)
+        zero = np.zeros((1, self.m.nv))
+        null = cb.solve_forces(self.selection, j_c, zero)[2][0]
+        cols = output_columns(self.mech)
+        k, prefix = self.k, len(self.mech.actuated) * 2 + 1
+        base = self.wrench_pass(q[None], zero, zero, np.zeros((1, k, 6)), pos, xipos)
+        bad = set()
+        for v in null.T:  # the multipliers' part alone: no motion, gravity subtracted
+            loops = cb.loop_wrenches(self.kinds, rot[:, :k], rot[:, k:],
+                                     v[None, :self.n_loop])
+            moved = self.wrench_pass(q[None], zero, zero, loops, pos, xipos) - base
+            change = np.concatenate([moved.ravel(), loops.ravel(), v[self.n_loop:]])
+            bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(change) > 1e-8)}
+        return bad
+
+
+def extrapolate(t_known, q_known, t_new):
+    """Lagrange extrapolation of the last (up to four) solutions to the times `t_new`.
+
+    Args:
+        t_known: Times of the solved samples (M,) [s]; q_known: their solutions (M, nq).
+        t_new: Times to predict (B,) [s].
+
+    Returns:
+        shape (B, nq); error O(h^4) from four points.
+    """
+    idx = range(len(t_known) - 1, max(len(t_known) - 5, -1), -1)
+    out = np.zeros((len(t_new), q_known.shape[1]))
+    for j in idx:
+        w = np.ones(len(t_new))
+        for other in idx:
+            if other != j:
+                w *= (t_new - t_known[other]) / (t_known[j] - t_known[other])
+        out += w[:, None] * q_known[j]
+    return out
 
 
 _CACHE = {}
 
 
 def engine(mech, gravity=None):
-    """The cached `Engine` of a mechanism under a gravity (default the mechanism's)."""
+    """The cached `Engine` of a mechanism under a gravity (default the mechanism's).
+
+    Keyed on the (immutable) description object itself and the gravity: another object,
+    even with equal contents, gets its own engine.
+    """
     g = np.asarray(mech.gravity if gravity is None else gravity, dtype=float)
-    key = (mech.urdf_text, repr(mech), tuple(g.tolist()))  # repr: the yaml's contents
-    if key not in _CACHE:
+    key = (id(mech), tuple(g.tolist()))
+    hit = _CACHE.get(key)
+    if hit is None or hit.mech is not mech:
         if len(_CACHE) > 8:
             _CACHE.clear()
-        _CACHE[key] = Engine(mech, g)
-    return _CACHE[key]
+        hit = _CACHE[key] = Engine(mech, g)
+    return hit
 
 
 def solve(mech, traj):
@@ -269,21 +358,17 @@ def solve(mech, traj):
     return engine(mech, effective_gravity(mech, getattr(traj, "gravity", None))).run(traj)
 
 
+def solve_states(mech, traj):
+    """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, nv)).
+
+    q, qd, qdd are in MuJoCo's coordinate order (`Engine.coord_names`).
+    """
+    states = {}
+    table = engine(mech, effective_gravity(mech, getattr(traj, "gravity", None))).run(
+        traj, states=states)
+    return table, states["q"], states["qd"], states["qdd"]
+
+
 def indeterminate_columns(mech):
     """Output columns that move along the null space of [S J^T] at the assembled pose."""
-    e = engine(mech)
-    q = e.close(e.q_init).q
-    pairs = e.frame_pairs(q, np.zeros(e.m.nv))
-    _, jac = e.constraints(q, pairs)
-    sol = cl.solve_forces(e.selection, jac, np.zeros(e.m.nv))
-    cols = output_columns(mech)
-    n_loop = sum(e.rows)
-    prefix = len(mech.actuated) * 2 + 1
-    bad = set()
-    for v in sol.null_lam.T:  # the multipliers' part alone: no motion, no gravity
-        loops = e.loop_wrenches(v[:n_loop], pairs)
-        wrenches = e.joint_wrenches(np.zeros(e.m.nv), loops)
-        base = e.joint_wrenches(np.zeros(e.m.nv), np.zeros_like(loops))
-        moved = np.concatenate([(wrenches - base).ravel(), loops.ravel(), v[n_loop:]])
-        bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(moved) > 1e-8)}
-    return bad
+    return engine(mech).indeterminate()
