@@ -35,7 +35,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
@@ -82,11 +81,29 @@ def _jlog_inv(r):
                                   (2.0 * th * math.sin(th))) * (k @ k)
 
 
+def log3(rot):
+    """Rotation vector r of a rotation matrix (|r| in [0, pi], exp([r]x) = rot)."""
+    v = 0.5 * np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
+    s = math.sqrt(v @ v)
+    c = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
+    angle = math.atan2(s, c)
+    if c > -0.99:  # away from the half turn: r = angle v / sin(angle) (-> v at angle -> 0)
+        return v * (angle / s if s > 1e-300 else 1.0)
+    b = 0.5 * (rot + rot.T) - c * np.eye(3)  # = (1 - c) a a^T for the unit axis a
+    i = int(np.argmax(np.diag(b)))
+    axis = b[:, i] / math.sqrt(b[i, i] * (1.0 - c))
+    if axis @ v < 0:
+        axis = -axis
+    return angle * axis
+
+
 def _z_to_w(w):
     """Rotation vector (x, y components) of the shortest rotation taking e_z to unit w."""
     axis = np.array([-w[1], w[0]])  # (e_z x w)_{x,y}
     s = math.hypot(axis[0], axis[1])
     angle = math.atan2(s, w[2])
+    if s < 1e-12 and w[2] < 0.0:  # w = -e_z: a half turn about any normal axis (x here)
+        return np.array([angle, 0.0])
     return axis * (angle / s if s > 1e-12 else 1.0)
 
 
@@ -101,9 +118,10 @@ def closure_rows(kind, fa, fb):
     c = [fb.pos - fa.pos]
     rows = [dj[:3]]
     if kind == "6d":
-        r = Rotation.from_matrix(fa.rot.T @ fb.rot).as_rotvec()
-        c.append(fa.rot @ r)
-        rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:])  # d/dt R_A log(.) at c = 0
+        r = log3(fa.rot.T @ fb.rot)
+        c_ang = fa.rot @ r
+        c.append(c_ang)  # d/dt (R_A r) = omega_A x R_A r + R_A Jr^-1(r) R_B^T (om_B - om_A)
+        rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:] - _skew(c_ang) @ fa.jac[3:])
     elif kind == "revolute":
         c.append(_z_to_w(fa.rot.T @ fb.rot[:, 2]))
         rows.append(fa.rot[:, :2].T @ dj[3:])
@@ -114,7 +132,11 @@ def closure_rows(kind, fa, fb):
 
 
 def closure_drift(kind, fa, fb, qd):
-    """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`)."""
+    """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`).
+
+    The velocity rows are the table's (``6d``: V_B - V_A, which equals `closure_rows`' exact
+    Jacobian where the closure holds).
+    """
     d = [fb.acc[:3] - fa.acc[:3]]
     dw = fb.acc[3:] - fa.acc[3:]  # alpha_B - alpha_A at qdd = 0
     om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd
@@ -169,18 +191,35 @@ class MinNorm:
 
     @property
     def consistent(self):
-        """True when A x = b holds to round-off (redundant rows that agree)."""
-        return self.residual <= CONSISTENCY_RTOL * self.scale or self.scale == 0.0
+        """True when A x = b holds to round-off (redundant rows that agree), every sample."""
+        return bool(np.all(self.residual <= CONSISTENCY_RTOL * self.scale))
 
 
-def min_norm(a, b):
-    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual."""
+def min_norm(a, b, rtol=RANK_RTOL):
+    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual.
+
+    `a` (m, n) and `b` (m,), or a batch: `a` (N, m, n), `b` (N, m); a batch must have one
+    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays).
+
+    Raises:
+        ClosedLoopError: the rank changes within a batch.
+    """
+    batch = a.ndim == 3
+    a, b = (a, b) if batch else (a[None], b[None])
     u, s, vt = np.linalg.svd(a)
-    rank = int(np.sum(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
-    x = vt[:rank].T @ ((u[:, :rank].T @ b) / s[:rank])
-    residual = float(np.linalg.norm(a @ x - b))
-    scale = max(float(np.linalg.norm(b)), (s[0] if s.size else 0.0) * float(np.linalg.norm(x)))
-    return MinNorm(x, rank, s, vt[rank:].T, residual, scale)
+    ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
+    if np.any(ranks != ranks[0]):
+        raise ClosedLoopError(f"the rank changes along the samples: {sorted(set(ranks))}")
+    rank = int(ranks[0])
+    coef = np.einsum("nir,ni->nr", u[:, :, :rank], b) / s[:, :rank]
+    x = np.einsum("nrj,nr->nj", vt[:, :rank], coef)
+    residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
+    scale = np.maximum(np.linalg.norm(b, axis=1),
+                       (s[:, 0] if s.shape[1] else 0.0) * np.linalg.norm(x, axis=1))
+    null = vt[:, rank:].transpose(0, 2, 1)
+    if batch:
+        return MinNorm(x, rank, s, null, residual, scale)
+    return MinNorm(x[0], rank, s[0], null[0], float(residual[0]), float(scale[0]))
 
 
 @dataclass
@@ -194,23 +233,29 @@ class NewtonResult:
     jac: np.ndarray
 
 
-def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
+def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrate=None,
+           solve=None, stall=15):
     """Solve c(q) = 0 over the coordinates `free` by minimum-norm Newton steps.
 
     Each step is dq_free = -J[:, free]^+ c (`min_norm`: redundant rows and rank deficiency
     are legal), clipped to `max_step` in norm far from the solution.
 
     Args:
-        evaluate: ``evaluate(q) -> (c (m,), J (m, n))``.
-        q0: Start, shape (n,).
-        free: Indices of the coordinates Newton moves.
+        evaluate: ``evaluate(q) -> (c (m,), J (m, nv))``.
+        q0: Start, shape (nq,).
+        free: Indices of the velocity coordinates Newton moves.
         tol: Convergence on max |c| [m or rad].
         max_iter: Iteration limit.
         max_step: Largest step norm [rad or m].
+        integrate: ``integrate(q, dv) -> q`` on the configuration manifold (default
+            q[free] += dv[free], for nq == nv).
+        solve: ``solve(a, b) -> x`` replacing the minimum-norm step where the caller knows
+            the passive block is square and regular (a fast path: LU), default `min_norm`.
+        stall: Stop after this many steps without a new smallest residual (a stalled start).
 
     Returns:
-        NewtonResult; when it did not converge, its residual_max is above `tol` (the caller
-        names the closures at fault from `res`).
+        NewtonResult of the smallest residual reached; when it did not converge, its
+        residual_max is above `tol` (the caller names the closures at fault from `res`).
     """
     q = np.array(q0, dtype=float)
     best = None
@@ -219,13 +264,19 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
         err = float(np.abs(res).max()) if res.size else 0.0
         if best is None or err < best.residual_max:
             best = NewtonResult(q.copy(), err, it, res, jac)
-        if err <= tol or it == max_iter:
+        if err <= tol or it == max_iter or it - best.iterations > stall:
             break
-        step = -min_norm(jac[:, free], res).x
+        jp = jac[:, free]
+        step = -(min_norm(jp, res).x if solve is None else solve(jp, res))
         norm = math.sqrt(step @ step)
         if norm > max_step:
             step *= max_step / norm
-        q[free] += step
+        if integrate is None:
+            q[free] += step
+        else:
+            dv = np.zeros(jac.shape[1])
+            dv[free] = step
+            q = integrate(q, dv)
     return best
 
 
