@@ -86,7 +86,11 @@ def _z_to_w(w):
     axis = np.stack([-w[..., 1], w[..., 0]], -1)
     s = np.hypot(axis[..., 0], axis[..., 1])
     angle = np.arctan2(s, w[..., 2])
-    return axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
+    out = axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
+    flipped = (s < 1e-12) & (w[..., 2] < 0.0)  # w = -e_z: a half turn about x
+    if np.any(flipped):
+        out[flipped] = np.stack([angle[flipped], np.zeros(np.count_nonzero(flipped))], -1)
+    return out
 
 
 def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
@@ -104,8 +108,10 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
         r_a, r_b, dw = ra[:, i], rb[:, i], dj[:, i, 3:]
         if kind == "6d":
             r = rotvec(np.swapaxes(r_a, -1, -2) @ r_b)
-            cs.append(np.einsum("nij,nj->ni", r_a, r))
-            js.append(dw if velocity_rows else r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dw)
+            c_ang = np.einsum("nij,nj->ni", r_a, r)
+            cs.append(c_ang)
+            js.append(dw if velocity_rows else r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dw
+                      - _skew(c_ang) @ ja[:, i, 3:])
         elif kind == "revolute":
             cs.append(_z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
             js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
