@@ -157,19 +157,32 @@ class Engine:
         guess[self.act] = traj.q[0]
         q[0] = self.close(guess, t=float(traj.t[0])).q
         structure.require_determined(self.mech, structure.structure(self, q[0]))
+        frames = [np.empty((n,) + x.shape) for x in self.frames(q[0])]
+        for x, y in zip(frames, self.frames(q[0]), strict=True):
+            x[0] = y
+        last = {}
+
+        def evaluate(x):  # keeps the last iterate's frames: usually the returned one
+            last["q"], last["frames"] = x.copy(), self.frames_batch(x)
+            return self.rows_batch(x, *last["frames"], velocity_rows=True)
+
         for start in range(1, n, BLOCK):
             block = slice(start, min(start + BLOCK, n))
             guess = extrapolate(traj.t[:start], q[:start], traj.t[block])
             guess[:, self.act] = traj.q[block]
-            q[block], err, _, _ = cb.newton(
-                lambda x: self.rows_batch(x, *self.frames_batch(x), velocity_rows=True), guess,
-                self.free,
-                tol=NEWTON_TARGET, max_iter=8)
+            q[block], err, _, _ = cb.newton(evaluate, guess, self.free, tol=NEWTON_TARGET,
+                                            max_iter=8)
             for i in np.flatnonzero(err > NEWTON_TOL) + start:  # alone, from the previous one
                 retry = q[i - 1].copy()
                 retry[self.act] = traj.q[i]
                 q[i] = self.close(retry, t=float(traj.t[i])).q
-        return (q, *self.frames_batch(q))
+            same = np.all(last["q"] == q[block], axis=1)
+            for x, y in zip(frames, last["frames"], strict=True):
+                x[block][same] = y[same]
+            for i in np.flatnonzero(~same) + start:
+                for x, y in zip(frames, self.frames(q[i]), strict=True):
+                    x[i] = y
+        return (q, *frames)
 
     # -- the passes ------------------------------------------------------------------------
     def dynamics_pass(self, q, qd):
