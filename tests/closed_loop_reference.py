@@ -5,10 +5,11 @@ Pinocchio's own frames and builds the forces from Pinocchio alone, with none of 
 code (no MjSpec, no shared closure rows):
 
 * closure frames as Pinocchio operational frames (`pin.Frame` on the URDF link's joint);
-* constraint Jacobian from `getFrameJacobian` (LOCAL_WORLD_ALIGNED): the point rows of a 3d
-  closure, all six rows (linear, angular velocity difference) of a 6d one; a lock is the row
-  e_j. Its multiplier is then directly the wrench on C_B's body [force; moment about C_B's
-  origin], world axes (and minus it on C_A's body);
+* constraint Jacobian from `getFrameJacobian` (LOCAL_WORLD_ALIGNED): the point rows
+  v_B - v_A of every closure, and U^T (omega_B - omega_A) with U the moment directions the
+  closure transmits (6d: all three axes; revolute: x_A, y_A, normal to the common z;
+  universal: y_B x x_A); a lock is the row e_j. The multiplier is then the wrench on C_B's
+  body [force; U lambda_m about C_B's origin], world axes (minus it on C_A's body);
 * [S_act S_lock J^T] x = rnea(q, qd, qdd), solved by `numpy.linalg.lstsq` (minimum norm);
 * joint wrenches from `rnea` with the loop wrenches as external forces (``fext`` in each
   joint's local frame): `data.f[i]` is the wrench of joint i's parent on its subtree.
@@ -23,6 +24,39 @@ import numpy as np
 import pinocchio as pin
 
 WRENCH = ("fx", "fy", "fz", "mx", "my", "mz")
+
+
+def _moment_axes(kind, rot_a, rot_b):
+    """U (3, r): the moment directions a closure transmits (module docstring)."""
+    if kind == "6d":
+        return np.eye(3)
+    if kind == "revolute":
+        return rot_a[:, :2]
+    if kind == "universal":
+        return np.cross(rot_b[:, 1], rot_a[:, 0])[:, None]
+    return np.zeros((3, 0))
+
+
+def _moment_axes_rate(kind, rot_a, rot_b, om_a, om_b):
+    """dU/dt for `_moment_axes` (axes fixed in A or B turn with omega_A, omega_B)."""
+    if kind == "revolute":
+        return np.cross(om_a, rot_a[:, :2].T).T
+    if kind == "universal":
+        x_a, y_b = rot_a[:, 0], rot_b[:, 1]
+        return (np.cross(np.cross(om_b, y_b), x_a) + np.cross(y_b, np.cross(om_a, x_a)))[:, None]
+    return np.zeros((3, 0 if kind == "3d" else 3))
+
+
+def _angle_left(kind, rot_a, rot_b):
+    """The angle a closure's rotational condition misses by [rad] (0 when it holds)."""
+    if kind == "6d":
+        return float(np.linalg.norm(pin.log3(rot_a.T @ rot_b)))
+    if kind == "revolute":  # between z_A and z_B (a flipped z is pi)
+        za, zb = rot_a[:, 2], rot_b[:, 2]
+        return float(np.arctan2(np.linalg.norm(np.cross(za, zb)), za @ zb))
+    if kind == "universal":
+        return abs(float(np.arcsin(np.clip(rot_a[:, 0] @ rot_b[:, 1], -1.0, 1.0))))
+    return 0.0
 
 
 class Reference:
@@ -65,16 +99,19 @@ class Reference:
         lwa = pin.LOCAL_WORLD_ALIGNED
         err = np.zeros(3)
         for c, (fa, fb) in zip(self.mech.closures, self.frames, strict=True):
-            rows = slice(0, 6 if c.kind == "6d" else 3)
             pa, pb = data.oMf[fa], data.oMf[fb]
-            rel = pin.log3(pa.rotation.T @ pb.rotation) if c.kind == "6d" else np.zeros(3)
+            ra, rb = pa.rotation, pb.rotation
             err[0] = max(err[0], np.abs(pb.translation - pa.translation).max(),
-                         np.abs(rel).max())
+                         _angle_left(c.kind, ra, rb))
             va, vb = (pin.getFrameVelocity(model, data, f, lwa).vector for f in (fa, fb))
-            err[1] = max(err[1], np.abs((vb - va)[rows]).max())
+            u = _moment_axes(c.kind, ra, rb)
+            dv, dw = vb[:3] - va[:3], vb[3:] - va[3:]
+            err[1] = max(err[1], np.abs(dv).max(), np.abs(u.T @ dw).max(initial=0.0))
             aa, ab = (pin.getFrameClassicalAcceleration(model, data, f, lwa).vector
                       for f in (fa, fb))
-            err[2] = max(err[2], np.abs((ab - aa)[rows]).max())
+            u_dot = _moment_axes_rate(c.kind, ra, rb, va[3:], vb[3:])
+            ang = u.T @ (ab[3:] - aa[3:]) + u_dot.T @ dw  # d/dt (U^T (omega_B - omega_A))
+            err[2] = max(err[2], np.abs(ab[:3] - aa[:3]).max(), np.abs(ang).max(initial=0.0))
         return err
 
     def solve(self, q, v, a):
@@ -87,9 +124,9 @@ class Reference:
         for c, (fa, fb) in zip(mech.closures, self.frames, strict=True):
             jac = (pin.getFrameJacobian(model, data, fb, lwa)
                    - pin.getFrameJacobian(model, data, fa, lwa))
-            n_rows = 6 if c.kind == "6d" else 3
-            rows.append(jac[:n_rows])
-            blocks.append(n_rows)
+            u = _moment_axes(c.kind, data.oMf[fa].rotation, data.oMf[fb].rotation)
+            rows.append(np.concatenate([jac[:3], u.T @ jac[3:]]))
+            blocks.append(u)
         fixed = [*mech.actuated, *mech.locked]
         sel = np.zeros((model.nv, len(fixed)))
         for k, name in enumerate(fixed):
@@ -119,11 +156,10 @@ class Reference:
         pin.forwardKinematics(model, data, q)
         pin.updateFramePlacements(model, data)
         start = n_fixed
-        for c, (fa, fb), n_rows in zip(mech.closures, self.frames, blocks, strict=True):
-            lam = x[start:start + n_rows]
-            start += n_rows
-            wrench = np.zeros(6)  # on B, about C_B's origin, world axes
-            wrench[:n_rows] = lam
+        for c, (fa, fb), u in zip(mech.closures, self.frames, blocks, strict=True):
+            lam = x[start:start + 3 + u.shape[1]]
+            start += 3 + u.shape[1]
+            wrench = np.concatenate([lam[:3], u @ lam[3:]])  # on B, about C_B's origin, world
             centre = data.oMf[fb].translation
             out.update({f"loop{c.index}_{w}": wrench[i] for i, w in enumerate(WRENCH)})
             about_origin = pin.Force(wrench[:3], wrench[3:] + np.cross(centre, wrench[:3]))

@@ -37,17 +37,34 @@ from tripteron_rps.mechanism import load_mechanism, output_columns
 from tripteron_rps.mechanism.motion import load_motion
 
 PEERS = ("5bar_linkage_iso3d", "5bar_linkage_iso6d", "cassie_like", "robot_delta")
+#: The 6d 5-bar with its weld made a revolute closure (z axes aligned), the spin it frees
+#: locked: exercises the revolute rows and MuJoCo's two-connect revolute equality.
+REVOLUTE = "5bar_revolute"
 DATA = Path(__file__).parent / "data" / "mechanisms"
 TOL_AGREE = 1e-9
 TOL_KIN = 1e-11
 TOL_KKT = 1e-9  # hard-constraint forward dynamics: a least-squares solve, round-off
 
 
-@pytest.fixture(scope="module", params=PEERS)
-def case(request):
+def _revolute_folder(root):
+    src = Path(load_mechanism("5bar_linkage_iso6d").folder)
+    folder = root / REVOLUTE
+    folder.mkdir()
+    (folder / "robot.urdf").write_text((src / "robot.urdf").read_text())
+    text = (src / "robot.yaml").read_text().replace("type: ['6d']", "type: ['revolute']")
+    (folder / "robot.yaml").write_text(text + "name: 5bar_linkage_iso6d\n"
+                                       "locked_joints: [part_4_part_6_rev2]\n")
+    return folder
+
+
+@pytest.fixture(scope="module", params=PEERS + (REVOLUTE,))
+def case(request, tmp_path_factory):
     """(mechanism, trajectory, MuJoCo table, states dict) of one peer."""
-    mech = load_mechanism(request.param)
-    traj = load_motion(DATA / f"{request.param}.toml", mech)
+    if request.param == REVOLUTE:
+        mech = load_mechanism(_revolute_folder(tmp_path_factory.mktemp("mech")))
+    else:
+        mech = load_mechanism(request.param)
+    traj = load_motion(DATA / f"{mech.name}.toml", mech)
     states = {}
     table = mujoco_generic.engine(mech).run(traj, states=states)
     return mech, traj, table, states
@@ -125,6 +142,9 @@ def test_forward_dynamics_returns_the_accelerations(case):
     assert _relative(hard, qdd) <= TOL_KKT, mech.name
     m = mujoco_build.forward_model(e.mm)  # its own copy: impedances changed below
     d = mujoco.MjData(m)
+    d.qpos[:] = q
+    mujoco.mj_forward(m, d)  # MuJoCo's own equality residuals vanish at the closed state
+    assert np.abs(d.efc_pos).max() <= TOL_KIN, mech.name
     errors = []
     for impedance in (0.999, 0.9999):
         m.eq_solimp[:, :2] = impedance
