@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 from closed_loop_reference import Reference
 
-from tripteron_rps.engines import mujoco_build, mujoco_generic, pinocchio_generic
+from tripteron_rps.engines import generic, mujoco_build, mujoco_generic, pinocchio_generic
 from tripteron_rps.engines import mujoco_generic_forward as forward
 from tripteron_rps.errors import InputError
 from tripteron_rps.mechanism import load_mechanism, output_columns
@@ -223,3 +223,19 @@ def test_massless_link_with_a_closure_frame_is_refused(tmp_path):
     mech = load_mechanism(tmp_path)
     with pytest.raises(InputError, match="part_4_int2_1"):
         mujoco_generic.engine(mech)
+
+
+def test_batched_run_equals_the_generic_per_sample_solve(case):
+    """The engine's batched passes give the table of the generic half's per-sample solve.
+
+    `generic.solve_states` drives the same engine sample by sample through its single-sample
+    interface (frame_pairs, inverse_dynamics, joint_wrenches) with the core's per-sample
+    functions; the two differ only by Newton's stopping point (1e-12 there, 1e-14 here).
+    """
+    mech, traj, table, _ = case
+    short = dataclasses.replace(traj, t=traj.t[:10], q=traj.q[:10], qd=traj.qd[:10],
+                                qdd=traj.qdd[:10])
+    per_sample = generic.solve_states(mujoco_generic.engine(mech), short)[0]
+    det = [i for i, c in enumerate(output_columns(mech))
+           if c not in mujoco_generic.indeterminate_columns(mech)]
+    assert _relative(table[:10, det], per_sample[:, det]) <= TOL_AGREE, mech.name

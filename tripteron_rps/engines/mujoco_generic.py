@@ -35,10 +35,10 @@ import numpy as np
 
 from tripteron_rps import closed_loop as cl
 from tripteron_rps import closed_loop_batch as cb
-from tripteron_rps.engines import mujoco_build
+from tripteron_rps.engines import generic, mujoco_build
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.mechanism import structure
-from tripteron_rps.mechanism.description import effective_gravity, output_columns
+from tripteron_rps.mechanism.description import effective_gravity
 
 #: Newton tolerance on every closure and lock row [m or rad] (the Pinocchio engine's), and
 #: the target Newton aims at first (a few ulp of metre-sized coordinates: from the
@@ -54,31 +54,83 @@ def _shift(force, moment, src, dst):
     return moment + cb._cross(src - dst, force)
 
 
-class Engine:
-    """A compiled mechanism with the core's model interface (`mechanism.structure`).
+class Engine(generic.MechanismModel):
+    """A compiled mechanism: `generic.MechanismModel` in MuJoCo's dof order, plus batched passes.
 
-    Attributes (besides `mujoco_build.MjMechanism`'s, exposed as ``act``, ``free``, ...):
-        m, d: The MuJoCo model and its data.
-        q_lock: Locked values [rad or m] (from the initial configuration).
+    The single-sample interface of the generic half (``frame_pairs``, ``inverse_dynamics``,
+    ``joint_wrenches``; used by its Newton at the first sample, `structure`,
+    `generic.indeterminate_columns` and `generic.solve_states`) is built on the same MuJoCo
+    passes as `run`, the batched trajectory solve.
+
+    Attributes (besides `generic.MechanismModel`'s):
+        mm: The `mujoco_build.MjMechanism`; m, d: its MuJoCo model and data.
     """
 
     def __init__(self, mech, gravity):
-        self.mech = mech
         self.mm = mm = mujoco_build.build(mech, gravity)
+        super().__init__(mech, {name: i for i, name in enumerate(mm.coord_names)})
         self.m = m = mm.model
         self.d = mujoco.MjData(m)
-        self.act, self.free, self.selection = mm.act, mm.free, mm.selection
-        self.coord_names, self.prismatic, self.q_init = mm.coord_names, mm.prismatic, mm.q_init
-        self.q_lock = mm.q_init[mm.locked].copy()
         self.kinds = [c.kind for c in mech.closures]
-        self.rows = [cl.ROWS[k] for k in self.kinds]
         self.k = len(self.kinds)
         self.n_loop = sum(self.rows)
         self._jac = np.zeros((2 * self.k, 6, m.nv))
         self._jdot = np.zeros((2 * self.k, 6, m.nv))
-        self._lock_rows = np.zeros((mm.locked.size, m.nv))
-        self._lock_rows[np.arange(mm.locked.size), mm.locked] = 1.0
+        self._lock_rows = np.zeros((self.locked.size, m.nv))
+        self._lock_rows[np.arange(self.locked.size), self.locked] = 1.0
         self.root = m.body_rootid[mm.child_body]
+        self._order = np.array([self.idx[j.name] for j in mech.joints], dtype=int)
+
+    # -- the generic half's single-sample interface ----------------------------------------
+    def frame_pairs(self, q, qd=None):
+        """(Frame A, Frame B) per closure at q (classical accelerations at qdd = 0 if qd)."""
+        pos, rot, jac = (x.copy() for x in self.frames(q))
+        acc = self.site_accelerations(qd) if qd is not None else [None] * (2 * self.k)
+        frames = [cl.Frame(rot[i], pos[i], jac[i], acc[i]) for i in range(2 * self.k)]
+        return list(zip(frames[:self.k], frames[self.k:], strict=True))
+
+    def site_accelerations(self, qd):
+        """Jdot qd at the sites (2k, 6) for the positions in `self.d` (``mj_jacDot``)."""
+        m, d, jdot = self.m, self.d, self._jdot
+        d.qvel[:] = qd
+        mujoco.mj_comVel(m, d)
+        for j, (s, b) in enumerate(zip(self.mm.sites, self.mm.site_body, strict=True)):
+            mujoco.mj_jacDot(m, d, jdot[j, :3], jdot[j, 3:], d.site_xpos[s], b)
+        return np.dot(jdot, qd)
+
+    def inverse_dynamics(self, q, qd, qdd):
+        """The tree inverse dynamics b = M qdd + h by ``mj_rne`` [N, N m], shape (nv,).
+
+        Gravity is included (the model's ``opt.gravity``).
+        """
+        m, d = self.m, self.d
+        d.qpos[:], d.qvel[:], d.qacc[:] = q, qd, qdd
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_comVel(m, d)
+        out = np.zeros(m.nv)
+        mujoco.mj_rne(m, d, 1, out)
+        return out
+
+    def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
+        """Parent-on-child wrench of every joint (dof order), world axes, at its origin, (n, 6).
+
+        `wrench_pass` on one sample; ``with_motion=False``: the multipliers' part alone (the
+        pass at rest with and without the loop wrenches, subtracted: gravity cancels).
+        """
+        zero = np.zeros((1, self.m.nv))
+        loops = self.loop_wrenches(lam, pairs)[None]
+        pos = np.array([fa.pos for fa, _ in pairs] + [fb.pos for _, fb in pairs])[None]
+        self.frames(q)
+        xipos = self.d.xipos[self.mm.site_body][None].copy()
+        if with_motion:
+            rows = self.wrench_pass(q[None], qd[None], qdd[None], loops, pos, xipos)[0]
+        else:
+            rows = (self.wrench_pass(q[None], zero, zero, loops, pos, xipos)
+                    - self.wrench_pass(q[None], zero, zero, 0 * loops, pos, xipos))[0]
+        out = np.empty_like(rows)
+        out[self._order] = rows
+        return out
 
     # -- kinematics ------------------------------------------------------------------------
     def frames(self, q):
@@ -106,32 +158,6 @@ class Engine:
                            axis=1)
         return c, j
 
-    def constraints(self, q):
-        """c(q) (m,) and J (m, nv) at one configuration (the batch rows of one sample)."""
-        pos, rot, jac = self.frames(q)
-        c, j = self.rows_batch(q[None], pos[None], rot[None], jac[None])
-        return c[0], j[0]
-
-    def closure_residuals(self, res):
-        """Max |c| per closure (yaml order) from the stacked residual."""
-        out, k = [], 0
-        for n in self.rows:
-            out.append(float(np.abs(res[k:k + n]).max()))
-            k += n
-        return out
-
-    def close(self, q0, t=None):
-        """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
-        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TARGET)
-        if result.residual_max > NEWTON_TOL:
-            bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
-                   f"{r:.3g}" for c, r in zip(self.mech.closures,
-                                              self.closure_residuals(result.res), strict=True)
-                   if r > NEWTON_TOL]
-            raise WorkspaceError("the loops cannot be closed: " + "; ".join(
-                bad or [f"locks residual {result.residual_max:.3g}"]), t=t)
-        return result
-
     def frames_batch(self, q):
         """`frames` of N configurations: pos (N, 2k, 3), rot (N, 2k, 3, 3), jac (N, 2k, 6, nv)."""
         n = q.shape[0]
@@ -145,7 +171,8 @@ class Engine:
     def closure_pass(self, traj):
         """Pass 1: the closed configuration of every sample (N, nq) and its frames.
 
-        Sample 0 by `close` from the initial configuration; then blocks of `BLOCK` samples,
+        Sample 0 by `close` (the generic half's Newton) from the initial configuration,
+        polished to `NEWTON_TARGET`; then blocks of `BLOCK` samples,
         each started from the extrapolation of the last four solutions
         (`extrapolate`) and solved together (`closed_loop_batch.newton`). A sample the block
         leaves above the tolerance is redone alone by `close` from the previous sample's
@@ -155,16 +182,18 @@ class Engine:
         q = np.empty((n, self.m.nq))
         guess = self.q_init.copy()
         guess[self.act] = traj.q[0]
-        q[0] = self.close(guess, t=float(traj.t[0])).q
-        structure.require_determined(self.mech, structure.structure(self, q[0]))
-        frames = [np.empty((n,) + x.shape) for x in self.frames(q[0])]
-        for x, y in zip(frames, self.frames(q[0]), strict=True):
-            x[0] = y
+        q0 = self.close(guess, t=float(traj.t[0])).q
+        structure.require_determined(self.mech, structure.structure(self, q0))
         last = {}
 
         def evaluate(x):  # keeps the last iterate's frames: usually the returned one
             last["q"], last["frames"] = x.copy(), self.frames_batch(x)
             return self.rows_batch(x, *last["frames"], velocity_rows=True)
+
+        q[:1] = cb.newton(evaluate, q0[None], self.free, tol=NEWTON_TARGET, max_iter=3)[0]
+        frames = [np.empty((n,) + x.shape[1:]) for x in last["frames"]]
+        for x, y in zip(frames, self.frames_batch(q[:1]), strict=True):
+            x[0] = y[0]
 
         for start in range(1, n, BLOCK):
             block = slice(start, min(start + BLOCK, n))
@@ -290,26 +319,6 @@ class Engine:
         return np.concatenate([traj.t[:, None], traj.q, tau, wrenches.reshape(n, -1),
                                loops.reshape(n, -1), lam[:, self.n_loop:]], axis=1)
 
-    def indeterminate(self):
-        """Output columns that move along the null space of [S J^T] at the initial pose."""
-        q = self.close(self.q_init).q
-        pos, rot, jac = (x[None].copy() for x in self.frames(q))
-        xipos = self.d.xipos[self.mm.site_body][None].copy()
-        _, j_c = self.rows_batch(q[None], pos, rot, jac)
-        zero = np.zeros((1, self.m.nv))
-        null = cb.solve_forces(self.selection, j_c, zero)[2][0]
-        cols = output_columns(self.mech)
-        k, prefix = self.k, len(self.mech.actuated) * 2 + 1
-        base = self.wrench_pass(q[None], zero, zero, np.zeros((1, k, 6)), pos, xipos)
-        bad = set()
-        for v in null.T:  # the multipliers' part alone: no motion, gravity subtracted
-            loops = cb.loop_wrenches(self.kinds, rot[:, :k], rot[:, k:],
-                                     v[None, :self.n_loop])
-            moved = self.wrench_pass(q[None], zero, zero, loops, pos, xipos) - base
-            change = np.concatenate([moved.ravel(), loops.ravel(), v[self.n_loop:]])
-            bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(change) > 1e-8)}
-        return bad
-
 
 def extrapolate(t_known, q_known, t_new):
     """Lagrange extrapolation of the last (up to four) solutions to the times `t_new`.
@@ -384,4 +393,4 @@ def solve_states(mech, traj):
 
 def indeterminate_columns(mech):
     """Output columns that move along the null space of [S J^T] at the assembled pose."""
-    return engine(mech).indeterminate()
+    return generic.indeterminate_columns(engine(mech))
