@@ -96,8 +96,15 @@ def test_matches_independent_reference(case):
 
 
 def test_matches_pinocchio_engine(case):
-    """MuJoCo and the generic Pinocchio engine agree on every determinate column."""
+    """MuJoCo and the generic Pinocchio engine agree on every determinate column.
+
+    On the first 20 samples (0.2 s of motion: the Pinocchio engine solves sample by sample).
+    """
     mech, traj, table, _ = case
+    n = 20
+    traj = dataclasses.replace(traj, t=traj.t[:n], q=traj.q[:n], qd=traj.qd[:n],
+                               qdd=traj.qdd[:n])
+    table = table[:n]
     pin_table = pinocchio_generic.solve(mech, traj)
     indeterminate = mujoco_generic.indeterminate_columns(mech)
     assert indeterminate == pinocchio_generic.indeterminate_columns(mech), mech.name

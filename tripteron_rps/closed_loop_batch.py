@@ -16,7 +16,7 @@ import numpy as np
 from .closed_loop import CONSISTENCY_RTOL, RANK_RTOL, ROWS, ClosedLoopError
 
 
-def _cross(a, b):
+def cross(a, b):
     """Cross product over the last axis (np.cross is slow on small arrays)."""
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
@@ -117,7 +117,7 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
             js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
         elif kind == "universal":
             cs.append(np.einsum("ni,ni->n", r_a[:, :, 0], r_b[:, :, 1])[:, None])
-            js.append(_cross(r_b[:, :, 1], r_a[:, :, 0])[:, None] @ dw)
+            js.append(cross(r_b[:, :, 1], r_a[:, :, 0])[:, None] @ dw)
     return np.concatenate(cs, axis=1), np.concatenate(js, axis=1)
 
 
@@ -135,11 +135,11 @@ def closure_drift(kinds, ra, ja, aa, rb, jb, ab, qd):
         elif kind == "revolute":
             u = np.swapaxes(ra[:, i, :, :2], -1, -2)  # (N, 2, 3)
             out.append(np.einsum("npi,ni->np", u, dw)
-                       + np.einsum("npi,ni->np", _cross(oa[:, None], u), ob - oa))
+                       + np.einsum("npi,ni->np", cross(oa[:, None], u), ob - oa))
         elif kind == "universal":
             x_a, y_b = ra[:, i, :, 0], rb[:, i, :, 1]
-            m_dot = _cross(_cross(ob, y_b), x_a) + _cross(y_b, _cross(oa, x_a))
-            out.append((np.einsum("ni,ni->n", _cross(y_b, x_a), dw)
+            m_dot = cross(cross(ob, y_b), x_a) + cross(y_b, cross(oa, x_a))
+            out.append((np.einsum("ni,ni->n", cross(y_b, x_a), dw)
                         + np.einsum("ni,ni->n", m_dot, ob - oa))[:, None])
     return np.concatenate(out, axis=1)
 
@@ -158,7 +158,7 @@ def loop_wrenches(kinds, ra, rb, lam):
         elif kind == "revolute":
             out[:, i, 3:] = np.einsum("nij,nj->ni", ra[:, i, :, :2], lk[:, 3:])
         elif kind == "universal":
-            out[:, i, 3:] = _cross(rb[:, i, :, 1], ra[:, i, :, 0]) * lk[:, 3:]
+            out[:, i, 3:] = cross(rb[:, i, :, 1], ra[:, i, :, 0]) * lk[:, 3:]
     return out
 
 

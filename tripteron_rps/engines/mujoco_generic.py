@@ -2,16 +2,18 @@
 
 The model is `mujoco_build.build` (the URDF tree, massless chains merged exactly, a site per
 closure frame, no equality). Every solve is the shared core's (`tripteron_rps.closed_loop`),
-fed with MuJoCo's kinematics and dynamics, in MuJoCo's coordinates. Newton runs sample by
-sample (warm starts); every other solve runs on all samples at once
-(`tripteron_rps.closed_loop_batch`, the core's functions over a sample axis), between
-per-sample passes that call only the MuJoCo stages each needs (`mujoco_passes`' pattern):
+fed with MuJoCo's kinematics and dynamics, in MuJoCo's coordinates. The engine is a
+`generic.MechanismModel` (the engine-independent half: its single-sample solve is the
+reference form, tested equal), and solves a trajectory with the core's functions over a
+sample axis (`tripteron_rps.closed_loop_batch`) between per-sample passes that call only
+the MuJoCo stages each needs:
 
-1. Kinematics: the actuated joints from the trajectory, the passive ones by the core's
-   Newton (`closed_loop.newton`) on its closure rows (`closed_loop.closure_rows`) from
-   MuJoCo's site poses (``mj_kinematics``) and site Jacobians (``mj_jacSite``), plus the
-   lock rows q_j = q_j0. Sample 0 starts from the initial configuration (the section-9
-   assembly), later ones from the cubic extrapolation of the last four solutions.
+1. Kinematics: the actuated joints from the trajectory, the passive ones by Newton on the
+   core's closure rows (`closed_loop_batch.closure_rows`) from MuJoCo's site poses
+   (``mj_kinematics``) and site Jacobians (``mj_jacSite``), plus the lock rows q_j = q_j0.
+   Sample 0 by the generic half's Newton from the initial configuration (the section-9
+   assembly); then blocks of `BLOCK` samples together (`closed_loop_batch.newton`), started
+   from the cubic extrapolation of the last four solutions.
 2. Rates: J qd = 0 and J qdd + drift = 0 with the actuated rates given
    (`closed_loop.rates`); the drift from the sites' classical accelerations at qdd = 0,
    ``mj_jacDot`` times qd (`closed_loop.closure_drift`). Tree inverse dynamics
@@ -51,7 +53,7 @@ BLOCK = 16
 
 def _shift(force, moment, src, dst):
     """Moment about `dst` of a wrench given about `src`: m + (src - dst) x f, (..., 3)."""
-    return moment + cb._cross(src - dst, force)
+    return moment + cb.cross(src - dst, force)
 
 
 class Engine(generic.MechanismModel):
