@@ -78,6 +78,11 @@ class Engine(generic.MechanismModel):
         self.n_loop = sum(self.rows)
         self._jac = np.zeros((2 * self.k, 6, m.nv))
         self._jdot = np.zeros((2 * self.k, 6, m.nv))
+        self._jac_views = [(self._jac[i, :3], self._jac[i, 3:], int(s))
+                           for i, s in enumerate(mm.sites)]  # per site: jacp, jacr, id
+        self._jdot_views = [(self._jdot[i, :3], self._jdot[i, 3:], int(s), int(b))
+                            for i, (s, b) in enumerate(zip(mm.sites, mm.site_body,
+                                                           strict=True))]
         self._lock_rows = np.zeros((self.locked.size, m.nv))
         self._lock_rows[np.arange(self.locked.size), self.locked] = 1.0
         self.root = m.body_rootid[mm.child_body]
@@ -96,8 +101,8 @@ class Engine(generic.MechanismModel):
         m, d, jdot = self.m, self.d, self._jdot
         d.qvel[:] = qd
         mujoco.mj_comVel(m, d)
-        for j, (s, b) in enumerate(zip(self.mm.sites, self.mm.site_body, strict=True)):
-            mujoco.mj_jacDot(m, d, jdot[j, :3], jdot[j, 3:], d.site_xpos[s], b)
+        for jacp, jacr, s, b in self._jdot_views:
+            mujoco.mj_jacDot(m, d, jacp, jacr, d.site_xpos[s], b)
         return np.dot(jdot, qd)
 
     def inverse_dynamics(self, q, qd, qdd):
@@ -140,14 +145,14 @@ class Engine(generic.MechanismModel):
 
         C_A sites first; the arrays are views of reused buffers (copy to keep them).
         """
-        m, d, jac = self.m, self.d, self._jac
+        m, d = self.m, self.d
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         mujoco.mj_comPos(m, d)
-        for i, s in enumerate(self.mm.sites):
-            mujoco.mj_jacSite(m, d, jac[i, :3], jac[i, 3:], s)
+        for jacp, jacr, s in self._jac_views:
+            mujoco.mj_jacSite(m, d, jacp, jacr, s)
         sites = self.mm.sites
-        return d.site_xpos[sites], d.site_xmat[sites].reshape(-1, 3, 3), jac
+        return d.site_xpos[sites], d.site_xmat[sites].reshape(-1, 3, 3), self._jac
 
     def rows_batch(self, q, pos, rot, jac, velocity_rows=False):
         """The rows c (N, m) and J (N, m, nv) of N samples' frames (closures, then the locks)."""
@@ -228,15 +233,15 @@ class Engine(generic.MechanismModel):
         mass = np.zeros((n, m.nv, m.nv))
         bias = np.empty((n, m.nv))
         xipos = np.empty((n, 2 * self.k, 3))
-        sites, bodies = self.mm.sites, self.mm.site_body
+        bodies = self.mm.site_body
         for i in range(n):
             d.qpos[:], d.qvel[:] = q[i], qd[i]
             mujoco.mj_kinematics(m, d)
             mujoco.mj_comPos(m, d)
             mujoco.mj_crb(m, d)
             mujoco.mj_comVel(m, d)
-            for j, (s, b) in enumerate(zip(sites, bodies, strict=True)):
-                mujoco.mj_jacDot(m, d, jdot[j, :3], jdot[j, 3:], d.site_xpos[s], b)
+            for jacp, jacr, s, b in self._jdot_views:
+                mujoco.mj_jacDot(m, d, jacp, jacr, d.site_xpos[s], b)
             acc[i] = np.dot(jdot, qd[i])
             mujoco.mj_fullM(m, d, mass[i])
             mujoco.mj_rne(m, d, 0, bias[i])  # C(q, qd) qd + g(q), qacc = 0
