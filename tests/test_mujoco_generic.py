@@ -14,8 +14,9 @@ Physics checked, per mechanism, on its smooth trajectory (tests/data/mechanisms)
 * the energy balance: the actuator power equals dE/dt of MuJoCo's energy along the motion.
 
 Tolerance tiers (relative to max(1, max |x|) of the compared group):
-TOL_AGREE = 1e-9, the section-9 gate of the engines (both are round-off: the worst, cassie_like,
-is ~2e-11 from a 3e-10 kg m^2 difference between the two parsers' mass matrices);
+TOL_AGREE = 1e-9, the section-9 gate of the engines (measured: 1e-15..3e-12; the largest,
+cassie_like's 2e-12, comes from Pinocchio's mass matrix, which differs by up to 3e-10 kg m^2
+in hip_roll's share from MuJoCo's, itself equal to the direct sum over MuJoCo's bodies);
 TOL_KIN = 1e-11 (m, rad, m/s, m/s^2 of the closure frames: Newton tolerance 1e-12 and the
 rates' round-off times the passive block's condition number, <= 1e4 here).
 """
