@@ -1,13 +1,15 @@
-"""The generic MuJoCo engine on the four peer mechanisms (vendored in models/).
+"""The generic MuJoCo engine on the four peer mechanisms (vendored in models/), and on the
+6d 5-bar with its weld made a revolute or a universal closure (every closure kind).
 
 Physics checked, per mechanism, on its smooth trajectory (tests/data/mechanisms):
 
 * the engine's states close the loops in Pinocchio's own frames (positions, velocities and
   accelerations of the closure frames), so the kinematics is right independently of MuJoCo;
 * every output column agrees with an independent Pinocchio reference at those states
-  (`closed_loop_reference`: rnea, all-six-row weld Jacobian, numpy least squares, rnea with
-  the loop wrenches as external forces) and with the generic Pinocchio engine, on every
-  determinate column; the indeterminate columns (redundant rows) are the same set;
+  (`closed_loop_reference`: rnea, point and moment-axis rows from Pinocchio's frame
+  Jacobians, numpy least squares, rnea with the loop wrenches as external forces) and with
+  the generic Pinocchio engine, on every determinate column; the indeterminate columns
+  (redundant rows) are the same set;
 * MuJoCo's forward dynamics with the engine's actuator forces returns the engine's
   accelerations: exactly (hard KKT with MuJoCo's own equality rows, at rest) and, with soft
   constraints, converging at first order in the regularisation (1 - d) / d;
@@ -41,28 +43,34 @@ PEERS = ("5bar_linkage_iso3d", "5bar_linkage_iso6d", "cassie_like", "robot_delta
 #: The 6d 5-bar with its weld made a revolute closure (z axes aligned), the spin it frees
 #: locked: exercises the revolute rows and MuJoCo's two-connect revolute equality.
 REVOLUTE = "5bar_revolute"
+#: The same weld made a universal closure (x_A normal to y_B), the two rotations it frees
+#: locked: the universal rows (MuJoCo has no universal equality: forward dynamics refuse it).
+UNIVERSAL = "5bar_universal"
+VARIANTS = {REVOLUTE: ("revolute", "[part_4_part_6_rev2]"),
+            UNIVERSAL: ("universal", "[part_4_part_6_rev0, part_4_part_6_rev1]")}
 DATA = Path(__file__).parent / "data" / "mechanisms"
 TOL_AGREE = 1e-9
 TOL_KIN = 1e-11
 TOL_KKT = 1e-9  # hard-constraint forward dynamics: a least-squares solve, round-off
 
 
-def _revolute_folder(root):
+def _variant_folder(root, variant):
+    """The 6d 5-bar's folder with its closure kind changed and the freed motion locked."""
+    kind, locks = VARIANTS[variant]
     src = Path(load_mechanism("5bar_linkage_iso6d").folder)
-    folder = root / REVOLUTE
+    folder = root / variant
     folder.mkdir()
     (folder / "robot.urdf").write_text((src / "robot.urdf").read_text())
-    text = (src / "robot.yaml").read_text().replace("type: ['6d']", "type: ['revolute']")
-    (folder / "robot.yaml").write_text(text + "name: 5bar_linkage_iso6d\n"
-                                       "locked_joints: [part_4_part_6_rev2]\n")
+    text = (src / "robot.yaml").read_text().replace("type: ['6d']", f"type: ['{kind}']")
+    (folder / "robot.yaml").write_text(text + f"name: 5bar_linkage_iso6d\nlocked_joints: {locks}\n")
     return folder
 
 
-@pytest.fixture(scope="module", params=PEERS + (REVOLUTE,))
+@pytest.fixture(scope="module", params=PEERS + tuple(VARIANTS))
 def case(request, tmp_path_factory):
     """(mechanism, trajectory, MuJoCo table, states dict) of one peer."""
-    if request.param == REVOLUTE:
-        mech = load_mechanism(_revolute_folder(tmp_path_factory.mktemp("mech")))
+    if request.param in VARIANTS:
+        mech = load_mechanism(_variant_folder(tmp_path_factory.mktemp("mech"), request.param))
     else:
         mech = load_mechanism(request.param)
     traj = load_motion(DATA / f"{mech.name}.toml", mech)
@@ -140,10 +148,15 @@ def test_forward_dynamics_returns_the_accelerations(case):
     order in (1 - d) / d, so going from d = 0.999 to 0.9999 (MuJoCo's stiffest) divides it by
     ~10 (>= 4 asserted: cassie_like's, 8.7, is not yet asymptotic at 0.999). Its size at
     0.9999 grows with the Delassus matrix's condition number (0.3 relative on cassie_like's
-    actuated accelerations, 5e-5 on the 3d 5-bar): a property of MuJoCo's soft model.
+    actuated accelerations, 5e-5 on the 3d 5-bar): a property of MuJoCo's soft model. A
+    universal closure has no MuJoCo equality: the forward model refuses it (InputError).
     """
     mech, traj, _, _ = case
     e = mujoco_generic.engine(mech)
+    if any(c.kind == "universal" for c in mech.closures):
+        with pytest.raises(InputError, match="universal"):
+            mujoco_build.forward_model(e.mm)
+        return
     act, q, qdd = _at_rest(mech, traj)
     rest = np.zeros(e.m.nv)
     hard = forward.forward_accelerations(e, q, rest, act, method="kkt")
@@ -174,8 +187,6 @@ def test_energy_balance(case):
     e = mujoco_generic.engine(mech)
     m = e.m
     d = mujoco.MjData(m)
-    m_energy = m.opt.enableflags  # read only: energies via mj_energyPos/Vel on our own data
-    assert m_energy is not None
     energy = np.empty(len(traj.t))
     for i in range(len(traj.t)):
         d.qpos[:], d.qvel[:] = states["q"][i], states["qd"][i]
