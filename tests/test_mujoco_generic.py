@@ -30,14 +30,20 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 from closed_loop_reference import Reference
 
+from tripteron_rps.api import solve
 from tripteron_rps.engines import generic, mujoco_build, mujoco_generic, pinocchio_generic
 from tripteron_rps.engines import mujoco_generic_forward as forward
+from tripteron_rps.engines.registry import solve_mechanism
 from tripteron_rps.errors import InputError
-from tripteron_rps.mechanism import load_mechanism, output_columns
+from tripteron_rps.mechanism import load_mechanism, output_columns, papers
+from tripteron_rps.mechanism.description import MODELS_DIR
 from tripteron_rps.mechanism.motion import load_motion
+from tripteron_rps.params import load_params
+from tripteron_rps.trajectory import load_trajectory
 
 PEERS = ("5bar_linkage_iso3d", "5bar_linkage_iso6d", "cassie_like", "robot_delta")
 #: The 6d 5-bar with its weld made a revolute closure (z axes aligned), the spin it frees
@@ -216,8 +222,6 @@ def test_merged_links_keep_their_frames():
     d = mujoco.MjData(e.m)
     d.qpos[:] = q
     mujoco.mj_kinematics(e.m, d)
-    import pinocchio as pin
-
     pq = ref.vector(dict(zip(e.coord_names, q, strict=True)))
     pin.framesForwardKinematics(ref.model, ref.data, pq)
     for f, frame in enumerate(ref.model.frames):
@@ -258,3 +262,30 @@ def test_batched_run_equals_the_generic_per_sample_solve(case):
     det = [i for i, c in enumerate(output_columns(mech))
            if c not in mujoco_generic.indeterminate_columns(mech)]
     assert _relative(table[:10, det], per_sample[:, det]) <= TOL_AGREE, mech.name
+
+
+@pytest.mark.parametrize("variant", ["modified", "original"])
+def test_tripteron_folder_equals_the_tripteron_engine(variant):
+    """The Tripteron's section-9 folder (prismatic rails, 3d and revolute closures) in this
+    engine gives the special MuJoCo Tripteron engine's actuator forces and joint wrenches.
+
+    The same tree and closures; 1e-9 N is far above round-off, far below any modelling
+    difference (as in tests/test_mechanism_papers.py, which checks the Pinocchio engine).
+    """
+    params = load_params("tripteron")
+    full = load_trajectory(MODELS_DIR.parent / "validate" / "trajectories"
+                           / "tripteron_paper_eq71.toml", "tripteron")
+    cut = slice(0, 600, 40)
+    traj = dataclasses.replace(full, t=full.t[cut], q=full.q[cut], qd=full.qd[cut],
+                               qdd=full.qdd[cut])
+    ref = solve(params, traj, model="mujoco", variant=variant)
+    mech = load_mechanism(papers.FOLDERS[variant])
+    gen = solve_mechanism(mech, papers.rail_trajectory(params, traj, variant), model="mujoco")
+    for limb in "xyz":
+        assert np.abs(ref[f"act_{limb}"] - gen[f"act_rail_{limb}"]).max() <= 1e-9, limb
+    indeterminate = mujoco_generic.indeterminate_columns(mech)
+    shared = [c for c in ref.columns if c in gen.columns and c != "t"
+              and c not in indeterminate and not c.startswith("le_")]
+    assert len(shared) >= 3 * 2 * 3 * (2 if variant == "modified" else 1)
+    for col in shared:
+        assert np.abs(ref[col] - gen[col]).max() <= 1e-9, col
