@@ -142,3 +142,11 @@ def test_batched_newton_matches_the_per_sample_newton():
         one = cl.newton(evaluate_one(i), q0[i], free, tol=1e-14)
         assert np.abs(q[i] - one.q).max() <= 1e-12 and err[i] <= 1e-14
         assert np.abs(c[i]).max() == err[i]
+
+
+def test_extrapolate_is_exact_on_cubics():
+    """Four-point Lagrange extrapolation reproduces a cubic in time exactly (to round-off)."""
+    t = np.array([0.0, 0.1, 0.2, 0.3, 0.4])
+    cubic = lambda s: np.stack([1 + s - 2 * s**2 + 3 * s**3, -s**3], axis=-1)  # noqa: E731
+    ahead = np.array([0.5, 0.9])
+    assert np.abs(cb.extrapolate(t, cubic(t), ahead) - cubic(ahead)).max() <= 1e-12

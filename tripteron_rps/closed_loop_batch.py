@@ -310,3 +310,24 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
         moved[:, free] += step
         q[todo] = moved
     return best_q, best_err, best_c, best_j
+
+
+def extrapolate(t_known, q_known, t_new):
+    """Lagrange extrapolation of the last (up to four) solutions to the times `t_new`.
+
+    Args:
+        t_known: Times of the solved samples (M,) [s]; q_known: their solutions (M, nq).
+        t_new: Times to predict (B,) [s].
+
+    Returns:
+        shape (B, nq); error O(h^4) from four points.
+    """
+    idx = range(len(t_known) - 1, max(len(t_known) - 5, -1), -1)
+    out = np.zeros((len(t_new), q_known.shape[1]))
+    for j in idx:
+        w = np.ones(len(t_new))
+        for other in idx:
+            if other != j:
+                w *= (t_new - t_known[other]) / (t_known[j] - t_known[other])
+        out += w[:, None] * q_known[j]
+    return out

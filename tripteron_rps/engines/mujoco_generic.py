@@ -179,11 +179,11 @@ class Engine(generic.MechanismModel):
         """Pass 1: the closed configuration of every sample (N, nq) and its frames.
 
         Sample 0 by `close` (the generic half's Newton) from the initial configuration,
-        polished to `NEWTON_TARGET`; then blocks of `BLOCK` samples,
-        each started from the extrapolation of the last four solutions
-        (`extrapolate`) and solved together (`closed_loop_batch.newton`). A sample the block
-        leaves above the tolerance is redone alone by `close` from the previous sample's
-        solution (`close` names the closures if that fails too).
+        polished to `NEWTON_TARGET`; then blocks of `BLOCK` samples, each started from the
+        extrapolation of the last four solutions (`closed_loop_batch.extrapolate`) and
+        solved together (`closed_loop_batch.newton`). A sample the block leaves above the
+        tolerance is redone alone by `close` from the previous sample's solution (`close`
+        names the closures if that fails too).
         """
         n = len(traj.t)
         q = np.empty((n, self.m.nq))
@@ -204,7 +204,7 @@ class Engine(generic.MechanismModel):
 
         for start in range(1, n, BLOCK):
             block = slice(start, min(start + BLOCK, n))
-            guess = extrapolate(traj.t[:start], q[:start], traj.t[block])
+            guess = cb.extrapolate(traj.t[:start], q[:start], traj.t[block])
             guess[:, self.act] = traj.q[block]
             q[block], err, _, _ = cb.newton(evaluate, guess, self.free, tol=NEWTON_TARGET,
                                             max_iter=8)
@@ -325,27 +325,6 @@ class Engine(generic.MechanismModel):
             states.update(q=q, qd=qd, qdd=qdd)
         return np.concatenate([traj.t[:, None], traj.q, tau, wrenches.reshape(n, -1),
                                loops.reshape(n, -1), lam[:, self.n_loop:]], axis=1)
-
-
-def extrapolate(t_known, q_known, t_new):
-    """Lagrange extrapolation of the last (up to four) solutions to the times `t_new`.
-
-    Args:
-        t_known: Times of the solved samples (M,) [s]; q_known: their solutions (M, nq).
-        t_new: Times to predict (B,) [s].
-
-    Returns:
-        shape (B, nq); error O(h^4) from four points.
-    """
-    idx = range(len(t_known) - 1, max(len(t_known) - 5, -1), -1)
-    out = np.zeros((len(t_new), q_known.shape[1]))
-    for j in idx:
-        w = np.ones(len(t_new))
-        for other in idx:
-            if other != j:
-                w *= (t_new - t_known[other]) / (t_known[j] - t_known[other])
-        out += w[:, None] * q_known[j]
-    return out
 
 
 _CACHE = {}
