@@ -36,6 +36,8 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
+from scipy.linalg.lapack import dgetrf as _dgetrf
+from scipy.linalg.lapack import dgetrs as _dgetrs
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
@@ -303,10 +305,37 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrat
     return best
 
 
-def rates(jac, active, free, rate_active, bias=None):
+class PassiveLU:
+    """LU factors of a square, regular passive block J[:, free] (the fast path).
+
+    One factorization per sample serves `rates` (velocity, acceleration) and `solve_forces`
+    (the multipliers); LAPACK ``dgetrf``/``dgetrs`` called directly (~1 us each).
+
+    Raises:
+        ClosedLoopError: the block is exactly singular.
+    """
+
+    def __init__(self, jac_passive):
+        self.size = jac_passive.shape[1]
+        if self.size == 0:  # no passive coordinate
+            return
+        self.lu, self.piv, info = _dgetrf(jac_passive)
+        if info != 0:
+            raise ClosedLoopError("the passive block of the constraint Jacobian is singular")
+
+    def solve(self, b, transposed=False):
+        """The solution x of J_p x = b (or of J_p^T x = b when `transposed`)."""
+        if self.size == 0:
+            return np.zeros(0)
+        return _dgetrs(self.lu, self.piv, b, trans=1 if transposed else 0)[0]
+
+
+def rates(jac, active, free, rate_active, bias=None, lu=None):
     """Rates x with x[active] given and J x + bias = 0 (min-norm over `free`).
 
     Velocity: ``rates(J, a, p, qd_a)``; acceleration: ``rates(J, a, p, qdd_a, bias=drift)``.
+    `lu`: the `PassiveLU` of J[:, free] where it is square and regular (the fast path: no
+    rank or consistency test to make), else None (the minimum-norm step).
 
     Raises:
         ClosedLoopError: the rows disagree (no consistent solution) or the free block has a
@@ -314,9 +343,12 @@ def rates(jac, active, free, rate_active, bias=None):
     """
     x = np.zeros(jac.shape[1])
     x[active] = rate_active
-    rhs = -(jac[:, active] @ np.asarray(rate_active, dtype=float))
+    rhs = -np.dot(jac[:, active], np.asarray(rate_active, dtype=float))
     if bias is not None:
         rhs = rhs - bias
+    if lu is not None:
+        x[free] = lu.solve(rhs)
+        return x
     sol = min_norm(jac[:, free], rhs)
     if sol.rank < len(free):
         raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
@@ -329,15 +361,20 @@ def rates(jac, active, free, rate_active, bias=None):
 
 
 def singularity_measure(jac_passive):
-    """The passive block's smallest singular value over its largest (0: singular or idle)."""
-    if jac_passive.shape[1] == 0:  # no passive coordinate: nothing can become singular
-        return 1.0
-    if jac_passive.shape[0] < jac_passive.shape[1]:
-        return 0.0
-    s = np.linalg.svd(jac_passive, compute_uv=False)
-    if s[0] == 0:
-        return 0.0
-    return float(s[-1] / s[0])
+    """The passive block's smallest singular value over its largest (0: singular or idle).
+
+    One block (m, p) -> float, or a batch (N, m, p) -> (N,).
+    """
+    batch = jac_passive.ndim == 3
+    jp = jac_passive if batch else jac_passive[None]
+    if jp.shape[2] == 0:  # no passive coordinate: nothing can become singular
+        out = np.ones(len(jp))
+    elif jp.shape[1] < jp.shape[2]:
+        out = np.zeros(len(jp))
+    else:
+        s = np.linalg.svd(jp, compute_uv=False)
+        out = np.where(s[:, 0] > 0, s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0), 0.0)
+    return out if batch else float(out[0])
 
 
 def idle_directions(jac_passive):
@@ -370,8 +407,12 @@ class ForceSolution:
     rank: int
 
 
-def solve_forces(selection, jac, b):
+def solve_forces(selection, jac, b, lu=None):
     """Minimum-norm solve of S tau + J^T lambda = b (b = M qdd + h, generalized forces).
+
+    `lu`: the `PassiveLU` of J[:, free] (free: the coordinates S does not select) where it
+    is square and regular: then [S J^T] is regular, lambda = J_p^-T b_free and
+    tau = S^T (b - J^T lambda) (the fast path; `cond` is not computed: nan).
 
     Raises:
         ClosedLoopError: the system is inconsistent (residual above round-off relative to
@@ -379,6 +420,11 @@ def solve_forces(selection, jac, b):
             unique (dependent actuators).
     """
     n_act = selection.shape[1]
+    if lu is not None:
+        free = np.flatnonzero(~selection.any(axis=1))
+        lam = lu.solve(b[free], transposed=True)
+        tau = np.dot(selection.T, b - np.dot(jac.T, lam))
+        return ForceSolution(tau, lam, np.zeros((len(lam), 0)), math.nan, n_act + len(lam))
     a = np.concatenate([selection, jac.T], axis=1)
     sol = min_norm(a, b)
     if not sol.consistent:

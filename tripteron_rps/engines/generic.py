@@ -95,7 +95,7 @@ class MechanismModel:
         """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
         result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL,
                            solve=self.newton_solve)
-        if result.residual_max > NEWTON_TOL:
+        if not result.residual_max <= NEWTON_TOL:  # (also a non-finite residual)
             bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
                    f"{r:.3g}" for c, r in zip(self.mech.closures,
                                               self.closure_residuals(result.res), strict=True)
@@ -117,10 +117,13 @@ class MechanismModel:
             k += w.shape[1]
         return np.array(out).reshape(-1, 6)
 
-    def sample(self, q, qd_act, qdd_act, t=None, jac=None):
+    def sample(self, q, qd_act, qdd_act, t=None, jac=None, lu=False):
         """Rates, forces and wrenches at one closed configuration q.
 
-        `jac`: the constraint Jacobian at q if known (Newton's last evaluation).
+        `jac`: the constraint Jacobian at q if known (Newton's last evaluation). `lu`: the
+        passive block is square and regular (the fast path: one `closed_loop.PassiveLU`
+        serves the rates and the force solve; the singularity measure is left to the
+        caller, who tests a whole trajectory's blocks at once: measure None).
 
         Returns:
             (qd, qdd, ForceSolution, joint wrenches (n, 6) engine order, loop wrenches
@@ -128,15 +131,18 @@ class MechanismModel:
         """
         if jac is None:
             _, jac = self.constraints(q)
-        measure = cl.singularity_measure(jac[:, self.free])
-        if measure < cl.SINGULAR_RTOL:
-            raise WorkspaceError(f"singular pose: the passive block's s_min/s_max = "
-                                 f"{measure:.3g} < {cl.SINGULAR_RTOL:g}", t=t)
+        measure = None
+        if not lu:
+            measure = cl.singularity_measure(jac[:, self.free])
+            _require_regular(measure, t)
         try:
-            qd = cl.rates(jac, self.act, self.free, qd_act)
+            factor = cl.PassiveLU(jac[:, self.free]) if lu else None
+            qd = cl.rates(jac, self.act, self.free, qd_act, lu=factor)
             pairs = self.frame_pairs(q, qd)
-            qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(q, qd, pairs))
-            sol = cl.solve_forces(self.selection, jac, self.inverse_dynamics(q, qd, qdd))
+            qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(q, qd, pairs),
+                           lu=factor)
+            sol = cl.solve_forces(self.selection, jac, self.inverse_dynamics(q, qd, qdd),
+                                  lu=factor)
         except cl.ClosedLoopError as exc:
             raise WorkspaceError(str(exc), t=t) from None
         n_loop = sum(self.rows)
@@ -144,19 +150,39 @@ class MechanismModel:
         return qd, qdd, sol, wrenches, self.loop_wrenches(sol.lam[:n_loop], pairs), measure
 
 
+def _require_regular(measure, t):
+    if measure < cl.SINGULAR_RTOL:
+        raise WorkspaceError(f"singular pose: the passive block's s_min/s_max = "
+                             f"{measure:.3g} < {cl.SINGULAR_RTOL:g}", t=t)
+
+
+def _require_regular_along(blocks, t):
+    """`_require_regular` on a run of passive blocks (N, m, p): the first singular one."""
+    if len(blocks):
+        finite = np.isfinite(blocks).all(axis=(1, 2))
+        measures = np.zeros(len(blocks))
+        measures[finite] = cl.singularity_measure(blocks[finite])
+        bad = np.flatnonzero(~(measures >= cl.SINGULAR_RTOL))
+        if bad.size:
+            _require_regular(measures[bad[0]], t[bad[0]])
+
+
 def solve_states(model, traj, fast=True):
     """Output table and tree states along a trajectory: (table, q, qd, qdd (N, n)).
 
     The first sample is assembled by Newton from `initial_configuration` with the actuated
     joints at the sample (then the idle directions and dependent actuators are refused);
-    each later one starts from the previous sample's second-order prediction. `fast`: Newton
-    steps by LU where the passive block is square and regular (no redundant rows).
+    each later one starts from the previous sample's second-order prediction. `fast`: where
+    the passive block is square and regular (no redundant rows), Newton steps, rates and the
+    force solve by LU, and the singularity measure of all samples in one batched SVD (a
+    failure at a sample first reports an earlier singular one, as sample order would).
     """
     mech = model.mech
     order = [model.idx[j.name] for j in mech.joints]
     n_loop = sum(model.rows)
     out = np.empty((len(traj.t), len(output_columns(mech))))
     states = np.empty((3, len(traj.t), len(order)))
+    blocks = None
     q = qd = qdd = None
     for i, t in enumerate(traj.t):
         if q is None:
@@ -165,18 +191,31 @@ def solve_states(model, traj, fast=True):
             dt = t - traj.t[i - 1]
             guess = q + qd * dt + 0.5 * qdd * dt * dt
         guess[model.act] = traj.q[i]
-        closed = model.close(guess, t=t)
-        q = closed.q
-        if i == 0:
-            st = structure.structure(model, q)
-            structure.require_determined(mech, st)
-            square = st.rows == len(model.free) == st.passive_rank
-            model.newton_solve = cl.solve_small if fast and square else None
-        qd, qdd, sol, wrenches, loops, _ = model.sample(q, traj.qd[i], traj.qdd[i], t=t,
-                                                        jac=closed.jac)
+        closed_here = 0
+        try:
+            closed = model.close(guess, t=t)
+            q = closed.q
+            if i == 0:
+                st = structure.structure(model, q)
+                structure.require_determined(mech, st)
+                square = st.rows == len(model.free) == st.passive_rank
+                model.newton_solve = cl.solve_small if fast and square else None
+                if fast and square:
+                    blocks = np.empty((len(traj.t), st.rows, len(model.free)))
+            if blocks is not None:
+                blocks[i] = closed.jac[:, model.free]
+                closed_here = 1
+            qd, qdd, sol, wrenches, loops, _ = model.sample(
+                q, traj.qd[i], traj.qdd[i], t=t, jac=closed.jac, lu=blocks is not None)
+        except WorkspaceError:
+            if blocks is not None:  # an earlier (or this) singular sample is the cause
+                _require_regular_along(blocks[:i + closed_here], traj.t)
+            raise
         out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches[order].ravel(),
                                  loops.ravel(), sol.lam[n_loop:]])
         states[:, i] = q, qd, qdd
+    if blocks is not None:
+        _require_regular_along(blocks, traj.t)
     return out, *states
 
 
