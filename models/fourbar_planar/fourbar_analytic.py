@@ -41,7 +41,7 @@ def _n(x):
 
 
 def _cross(p, q):
-    """z component of the cross product of plane vectors, shape (N,)."""
+    """The z component of the cross product of plane vectors, shape (N,)."""
     return p[..., 0] * q[..., 1] - p[..., 1] * q[..., 0]
 
 
@@ -137,7 +137,8 @@ def torque_virtual_work(states: dict, gravity) -> np.ndarray:
     g = np.asarray(gravity, dtype=float)[:2]
     tau = 0.0
     for s in states.values():
-        tau = tau + s["m"] * np.einsum("ni,ni->n", s["a"] - g, s["p1"]) + s["I"] * s["alpha"] * s["w1"]
+        tau = tau + (s["m"] * np.einsum("ni,ni->n", s["a"] - g, s["p1"])
+                     + s["I"] * s["alpha"] * s["w1"])
     return tau
 
 

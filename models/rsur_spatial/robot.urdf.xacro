@@ -47,7 +47,7 @@
   <xacro:property name="coupler_com_x" value="0.125"/>
   <xacro:property name="coupler_com_y" value="0.006"/>
   <xacro:property name="coupler_com_z" value="-0.004"/>
-  <xacro:property name="coupler_ixx" value="2.0e-5"/>
+  <xacro:property name="coupler_ixx" value="6.0e-5"/>
   <xacro:property name="coupler_iyy" value="2.4e-3"/>
   <xacro:property name="coupler_izz" value="2.4e-3"/>
   <xacro:property name="coupler_ixy" value="3.0e-5"/>
@@ -59,7 +59,7 @@
   <xacro:property name="rocker_com_z" value="-0.060"/>
   <xacro:property name="rocker_ixx" value="4.2e-4"/>
   <xacro:property name="rocker_iyy" value="4.3e-4"/>
-  <xacro:property name="rocker_izz" value="1.5e-5"/>
+  <xacro:property name="rocker_izz" value="3.0e-5"/>
   <xacro:property name="rocker_ixy" value="2.0e-6"/>
   <xacro:property name="rocker_ixz" value="-8.0e-6"/>
   <xacro:property name="rocker_iyz" value="5.0e-6"/>
