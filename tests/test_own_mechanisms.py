@@ -29,6 +29,8 @@ from own_mechanism_reference import Reference, load_motion
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import expr
+from tripteron_rps.mechanism import load_mechanism, output_columns
+from tripteron_rps.mechanism.motion import load_motion as load_mechanism_motion
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -86,10 +88,10 @@ def test_mass_properties_physical(name):
 
 @pytest.mark.parametrize("name", CASES)
 def test_initial_configuration_is_assembled(name, reference):
-    """The yaml's initial_configuration closes the loop (given to 1e-12 rad, levers < 0.4 m)."""
+    """The yaml's initial_configuration closes the loop (15 digits, levers < 0.4 m)."""
     ref = reference[name]
     r, _, _ = ref.rows(ref.configuration(ref.spec["initial_configuration"]))
-    assert np.linalg.norm(r) < 1e-11, f"{name}: closure residual {np.linalg.norm(r):.3g}"
+    assert np.linalg.norm(r) < 1e-14, f"{name}: closure residual {np.linalg.norm(r):.3g}"
 
 
 def _theta_jets(name, module, P, th):
@@ -252,3 +254,20 @@ def test_yaml_names_match_the_tree(name, reference):
     assert set(spec["initial_configuration"]) <= set(ref.names)
     module_name, function = spec["analytic"].split(":")
     assert module_name == CASES[name][0] and callable(getattr(_module(name), function))
+
+
+@pytest.mark.parametrize(("name", "traj"), PAIRS)
+def test_analytic_through_the_description(name, traj):
+    """The yaml loads as a section-9 Mechanism; its `analytic` entry, imported from the folder,
+    returns t and act_* plus only valid output columns, at the trajectory's samples."""
+    mech = load_mechanism(MODELS / name)
+    motion = load_mechanism_motion(TRAJECTORIES / f"{traj}.toml", mech)
+    module_name, function = mech.analytic.split(":")
+    spec = importlib.util.spec_from_file_location(module_name, mech.folder / f"{module_name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    table = getattr(module, function)(mech, motion)
+    columns = output_columns(mech)
+    assert set(table.columns) <= set(columns), set(table.columns) - set(columns)
+    assert {"t", *(f"act_{j}" for j in mech.actuated)} <= set(table.columns)
+    assert np.array_equal(table["t"].to_numpy(), motion.t) and np.isfinite(table.to_numpy()).all()

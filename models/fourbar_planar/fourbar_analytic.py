@@ -19,6 +19,7 @@ import pathlib
 import numpy as np
 import pandas as pd
 
+from tripteron_rps.mechanism.description import effective_gravity
 from tripteron_rps.xacro_properties import numeric_properties
 
 BRANCH = 1.0  # sigma of eq. (2): the open assembly, pin B on the +y side of line OD at th = 0
@@ -177,7 +178,8 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
     Args:
         mechanism: the Mechanism (uses ``.folder`` and ``.gravity`` [m/s^2], (3,)).
         trajectory: ``.t`` (N,) [s], ``.q``, ``.qd``, ``.qdd`` (N, 1): the crank angle [rad]
-            and its rates.
+            and its rates; ``.gravity`` (optional, m/s^2): a magnitude overriding the
+            mechanism's (``effective_gravity``, the engines' rule).
 
     Returns:
         ``t``, ``act_crank_pivot`` [N m], ``<joint>_{fx,fy,mz}`` for the three moving joints
@@ -188,11 +190,12 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
     P = parameters(mechanism.folder)
     q, qd, qdd = (np.asarray(x, dtype=float)[:, 0] for x in
                   (trajectory.q, trajectory.qd, trajectory.qdd))
+    g = effective_gravity(mechanism, getattr(trajectory, "gravity", None))
     states = link_states(P, q, qd, qdd)
-    ne = newton_euler(states, mechanism.gravity)
+    ne = newton_euler(states, g)
     zero = np.zeros_like(q)
     cols = {"t": np.asarray(trajectory.t, dtype=float),
-            "act_crank_pivot": torque_virtual_work(states, mechanism.gravity)}
+            "act_crank_pivot": torque_virtual_work(states, g)}
     moments = {"crank_pivot": cols["act_crank_pivot"], "crank_pin": zero,
                "rocker_pivot": zero, "loop1": zero}
     for name in (*JOINTS, "loop1"):

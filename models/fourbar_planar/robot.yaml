@@ -10,6 +10,6 @@ type: [revolute]
 name_mot: [crank_pivot]
 gravity: [0.0, -9.81, 0.0]          # m/s^2, in the plane of the mechanism
 # Assembled at crank angle 0 (the open branch, pin B at +y): closed form of README.md
-# eq. (2)-(3); the pin gap at these values is below 1e-12 m (tests/test_own_mechanisms.py).
-initial_configuration: {crank_pivot: 0.0, crank_pin: 0.775193373310, rocker_pivot: 1.369438406005}
+# eq. (2)-(3); the pin gap at these values is below 1e-14 m (tests/test_own_mechanisms.py).
+initial_configuration: {crank_pivot: 0.0, crank_pin: 0.775193373310361, rocker_pivot: 1.369438406004566}
 analytic: fourbar_analytic:solve

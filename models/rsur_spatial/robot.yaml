@@ -11,11 +11,11 @@ name_mot: [crank_pivot]
 gravity: [0.0, 0.0, -9.81]          # m/s^2
 # Assembled at crank angle 0 (rocker tip below its pivot, coupler cross axis near +z): closed
 # form of README.md eq. (S2)-(S4); ball hinges = the intrinsic z-y-x angles of the coupler
-# frame relative to the crank. Gap below 1e-12 m (tests/test_own_mechanisms.py).
+# frame relative to the crank. Gap below 1e-14 m (tests/test_own_mechanisms.py).
 initial_configuration:
   crank_pivot: 0.0
-  ball_z: 0.161531333966
-  ball_y: -0.101625750704
-  ball_x: -0.016530028579
-  rocker_pivot: -0.300087597963
+  ball_z: 0.161531333966473
+  ball_y: -0.101625750704479
+  ball_x: -0.016530028579400
+  rocker_pivot: -0.300087597963377
 analytic: rsur_analytic:solve

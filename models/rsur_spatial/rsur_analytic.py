@@ -15,6 +15,7 @@ import pathlib
 import numpy as np
 import pandas as pd
 
+from tripteron_rps.mechanism.description import effective_gravity
 from tripteron_rps.xacro_properties import numeric_properties
 
 BRANCH = -1.0    # sigma of eq. (S2): the assembly with the rocker tip below its pivot at th = 0
@@ -214,7 +215,8 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
     Args:
         mechanism: the Mechanism (uses ``.folder`` and ``.gravity`` [m/s^2], (3,)).
         trajectory: ``.t`` (N,) [s], ``.q``, ``.qd``, ``.qdd`` (N, 1): the crank angle [rad]
-            and its rates.
+            and its rates; ``.gravity`` (optional, m/s^2): a magnitude overriding the
+            mechanism's (``effective_gravity``, the engines' rule).
 
     Returns:
         ``t``, ``act_crank_pivot`` [N m] (virtual work, eq. (S8)), ``<joint>_{fx..mz}`` for
@@ -224,10 +226,11 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
     P = parameters(mechanism.folder)
     q, qd, qdd = (np.asarray(x, dtype=float)[:, 0] for x in
                   (trajectory.q, trajectory.qd, trajectory.qdd))
+    g = effective_gravity(mechanism, getattr(trajectory, "gravity", None))
     states = link_states(P, q, qd, qdd)
-    ne = newton_euler(P, states, mechanism.gravity)
+    ne = newton_euler(P, states, g)
     cols = {"t": np.asarray(trajectory.t, dtype=float),
-            "act_crank_pivot": torque_virtual_work(states, mechanism.gravity)}
+            "act_crank_pivot": torque_virtual_work(states, g)}
     wrenches = {"crank_pivot": ne["crank_pivot"], "ball_z": ne["ball"], "ball_y": ne["ball"],
                 "ball_x": ne["ball"], "rocker_pivot": ne["rocker_pivot"], "loop1": ne["loop1"]}
     for name, (f, m) in wrenches.items():
