@@ -271,3 +271,31 @@ def test_analytic_through_the_description(name, traj):
     assert set(table.columns) <= set(columns), set(table.columns) - set(columns)
     assert {"t", *(f"act_{j}" for j in mech.actuated)} <= set(table.columns)
     assert np.array_equal(table["t"].to_numpy(), motion.t) and np.isfinite(table.to_numpy()).all()
+
+
+def test_geometry_claims_of_the_readmes():
+    """What the READMEs state: both cranks turn fully; the RSUR's rocker swing, transmission
+    angle, U-joint margin and three-hinge ball angles over a revolution (rounded as stated)."""
+    th = np.linspace(0.0, 2 * np.pi, 3601)
+    four = _module("fourbar_planar")
+    P = four.parameters(MODELS / "fourbar_planar")
+    lengths = sorted(P[k] for k in ("ground_length", "crank_length", "coupler_length",
+                                    "rocker_length"))
+    assert lengths[0] + lengths[3] < lengths[1] + lengths[2]  # Grashof
+    assert lengths[0] == P["crank_length"]  # crank-rocker
+    assert np.all(np.abs(four.angles(P, th)["det"]) > 0.04)  # never folded [m^2]
+    rsur = _module("rsur_spatial")
+    P = rsur.parameters(MODELS / "rsur_spatial")
+    s = rsur.link_states(P, th, 0 * th, 0 * th)
+    jets = s["loop"]
+    phi = np.degrees(jets["phi"][0])
+    assert -17.5 < phi.min() < -17.4 and 34.2 < phi.max() < 34.3
+    e = jets["coupler_axes"][0][0]
+    B0 = np.array([P["rocker_pivot_x"], P["rocker_pivot_y"], P["rocker_pivot_z"]])
+    arm = (jets["B"][0] - B0) / P["rocker_length"]
+    assert np.degrees(np.arccos(np.abs(np.einsum("ni,ni->n", e, arm)).max())) > 47.0
+    assert np.abs(e[:, 1]).max() <= 0.36 + 1e-12
+    rel = np.einsum("nji,njk->nik", s["crank"]["R"], s["coupler"]["R"])
+    q = Rotation.from_matrix(rel).as_euler("ZYX")
+    assert np.degrees(q[:, 1]).min() > -9.5 and np.degrees(q[:, 1]).max() < -4.5
+    assert np.degrees(q[:, 2]).min() > -2.7 and np.degrees(q[:, 2]).max() < 0.3
