@@ -29,8 +29,10 @@ from own_mechanism_reference import Reference, load_motion
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import expr
+from tripteron_rps.errors import InputError
 from tripteron_rps.mechanism import load_mechanism, output_columns
 from tripteron_rps.mechanism.motion import load_motion as load_mechanism_motion
+from tripteron_rps.xacro_properties import numeric_properties
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 MODELS = ROOT / "models"
@@ -299,3 +301,21 @@ def test_geometry_claims_of_the_readmes():
     q = Rotation.from_matrix(rel).as_euler("ZYX")
     assert np.degrees(q[:, 1]).min() > -9.5 and np.degrees(q[:, 1]).max() < -4.5
     assert np.degrees(q[:, 2]).min() > -2.7 and np.degrees(q[:, 2]).max() < 0.3
+
+
+def test_xacro_properties_reader(tmp_path):
+    """Plain numbers are read, expressions skipped; a duplicate or unreadable file is an InputError
+    naming the file."""
+    good = tmp_path / "good.urdf.xacro"
+    good.write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="r">'
+                    '<xacro:property name="a" value="0.5"/>'
+                    '<xacro:property name="b" value="${2*a}"/></robot>')
+    assert numeric_properties(good) == {"a": 0.5}
+    twice = tmp_path / "twice.urdf.xacro"
+    twice.write_text('<robot xmlns:xacro="http://www.ros.org/wiki/xacro" name="r">'
+                     '<xacro:property name="a" value="1"/><xacro:property name="a" value="2"/>'
+                     '</robot>')
+    for path in (twice, tmp_path / "missing.urdf.xacro"):
+        with pytest.raises(InputError) as info:
+            numeric_properties(path)
+        assert str(path) in str(info.value)
