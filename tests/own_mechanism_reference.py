@@ -9,7 +9,9 @@ B, world axes): position ``p_A - p_B`` (every kind); ``revolute`` adds ``z_A . x
 ``z_A . y_B``; ``universal`` adds ``x_A . y_B``. A row ``a . b`` (a fixed in A, b in B) has
 velocity ``n . (w_A - w_B)`` with ``n = a x b`` and drift ``n . (alpha_A - alpha_B) +
 n_dot . (w_A - w_B)`` at zero joint acceleration. lambda's position part is the force on A,
-its dot-row parts the moments ``lambda_k n_k`` on A.
+its dot-row parts the moments ``lambda_k n_k`` on A. A lock (``locked_joints``) is the row
+``q_j - q_j(initial_configuration)``, after the closures; its multiplier is the generalized
+force of the lock on its joint.
 """
 
 from __future__ import annotations
@@ -69,6 +71,8 @@ class Reference:
                          in zip(self.spec["closed_loop"], self.spec["type"], strict=True)]
         for fa, fb, _ in self.closures:
             assert fa < len(m.frames) and fb < len(m.frames), "closure frame not in the tree"
+        start = self.configuration(self.spec.get("initial_configuration", {}))
+        self.locks = [(self.idx[j], start[self.idx[j]]) for j in self.spec.get("locked_joints", [])]
 
     def configuration(self, values: dict) -> np.ndarray:
         """Tree configuration from ``{joint: value}`` (others 0)."""
@@ -106,6 +110,10 @@ class Reference:
                 res.append(ea @ eb)
                 jac.append(n @ (Ja[3:] - Jb[3:]))
                 drift.append(n @ (aa.angular - ab.angular) + n_dot @ (wa - wb))
+        for j, value in self.locks:                     # lock rows q_j - value, after closures
+            res.append(q[j] - value)
+            jac.append(np.eye(m.nv)[j])
+            drift.append(0.0)
         return np.array(res), np.array(jac), np.array(drift)
 
     def assemble(self, q, tol=1e-14, max_iter=30):
@@ -140,8 +148,10 @@ class Reference:
             S[range(len(self.act)), self.act] = 1.0
             A = np.hstack([S.T, J.T])
             x = np.linalg.lstsq(A, b, rcond=None)[0]
+            n_lock = len(self.locks)
             out.append({"q": q.copy(), "v": v, "a": a, "tau": x[:len(self.act)],
-                        "lam": x[len(self.act):], "residual": np.linalg.norm(A @ x - b),
+                        "lam": x[len(self.act):x.size - n_lock], "lock": x[x.size - n_lock:],
+                        "residual": np.linalg.norm(A @ x - b),
                         "b": np.linalg.norm(b), "J": J})
         return out
 

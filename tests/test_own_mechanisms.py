@@ -43,7 +43,10 @@ H = 2e-6  # [rad] or [s], central-difference step
 CASES = {  # mechanism -> (analytic module, trajectories)
     "fourbar_planar": ("fourbar_analytic", ["fourbar_planar_revolution", "fourbar_planar_swing"]),
     "rsur_spatial": ("rsur_analytic", ["rsur_spatial_revolution"]),
+    "rssr_spatial": ("rssr_analytic", ["rssr_spatial_revolution"]),
 }
+SPIN = {"rssr_spatial": yaml.safe_load((MODELS / "rssr_spatial" / "robot.yaml").read_text())[
+    "initial_configuration"]["ball_x"]}  # [rad] the lock angle of the RSSR's ball_x
 PAIRS = [(m, t) for m, (_, ts) in CASES.items() for t in ts]
 
 
@@ -63,7 +66,9 @@ def reference():
 def _mechanism(name):
     spec = yaml.safe_load((MODELS / name / "robot.yaml").read_text())
     return SimpleNamespace(name=name, folder=MODELS / name, gravity=np.array(spec["gravity"]),
-                           actuated=tuple(spec["name_mot"]), spec=spec)
+                           actuated=tuple(spec["name_mot"]),
+                           locked=tuple(spec.get("locked_joints", ())),
+                           initial_configuration=spec["initial_configuration"], spec=spec)
 
 
 def _close(a, b, rel, what):
@@ -101,7 +106,7 @@ def _theta_jets(name, module, P, th):
     if name == "fourbar_planar":
         ang = module.angles(P, th)
         return {k: ang[k] for k in ("coupler", "rocker")}
-    jets = module.loop_jets(P, th)
+    jets = module.loop_jets(P, th, *([SPIN[name]] if name in SPIN else []))
     e, y_c, z_c = jets["coupler_axes"]
     return {"B": jets["B"], "phi": jets["phi"], "e": e, "y_c": y_c, "z_c": z_c}
 
@@ -120,7 +125,8 @@ def test_kinematics_by_finite_differences(name):
 
 def _state_at(module, P, expr_motion, t):
     th, thd, thdd = expr_motion(t)
-    return module.link_states(P, th, thd, thdd)
+    name = pathlib.Path(module.__file__).parent.name
+    return module.link_states(P, th, thd, thdd, *([SPIN[name]] if name in SPIN else []))
 
 
 def _expr_motion(traj):
@@ -230,7 +236,8 @@ def test_against_pinocchio_tree(name, traj, reference):
     assert residual < 1e-12, f"{name}/{traj}: [S J^T] x = rnea inconsistent ({residual:.3g})"
     _close(table["act_crank_pivot"], [s["tau"][0] for s in samples], ROUND_OFF,
            f"{name}/{traj} act_crank_pivot")
-    ref_cols = {}
+    ref_cols = {f"lock_{j}": [s["lock"][k] for s in samples]
+                for k, j in enumerate(ref.spec.get("locked_joints", []))}
     for s in samples:
         f, m = ref.loop_wrench(s["q"], s["lam"])
         wrenches = {"loop1": (f, m), **ref.joint_wrenches(s["q"], s["v"], s["a"], s["lam"])}
@@ -240,9 +247,9 @@ def test_against_pinocchio_tree(name, traj, reference):
                 ref_cols.setdefault(f"{joint}_m{axis}", []).append(m[k])
     compared = [c for c in table.columns if c not in ("t", "act_crank_pivot")]
     assert compared, name
-    for group in ("_f", "_m"):
+    for group in ("_f", "_m", "lock_"):
         cols = [c for c in compared if group in c]
-        scale = max(1.0, max(np.max(np.abs(ref_cols[c])) for c in cols))
+        scale = max([1.0, *(np.max(np.abs(ref_cols[c])) for c in cols)])
         for c in cols:
             err = np.max(np.abs(table[c].to_numpy() - np.asarray(ref_cols[c])))
             assert err <= ROUND_OFF * scale, f"{name}/{traj} {c}: {err:.3g} (scale {scale:.3g})"

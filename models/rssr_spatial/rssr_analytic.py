@@ -1,0 +1,128 @@
+"""Analytical inverse dynamics of the spatial RSSR four-bar with a locked coupler spin.
+
+models/rssr_spatial: the crank-rocker loop of ``tripteron_rps.spatial_fourbar`` (eq. (S1)-(S3),
+(S5)-(S8) of models/rsur_spatial/README.md), the coupler held about its own line by the lock
+of the ball hinge ``ball_x`` at its initial value (eq. (R4)), the crank torque by virtual work
+(the lock does no work) and, from Newton-Euler of the coupler and the rocker, the ball forces,
+the lock's reaction and the pivot wrenches (eq. (R9)-(R12)). The derivation is this folder's
+README.md. World frame; sample-major arrays: scalars (N,), vectors (N, 3).
+"""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pandas as pd
+
+from tripteron_rps import spatial_fourbar as sf
+from tripteron_rps.mechanism.description import effective_gravity
+from tripteron_rps.xacro_properties import numeric_properties
+
+BRANCH = -1.0         # sigma of eq. (S2): the rocker tip below its pivot at th = 0
+LOCKED = "ball_x"     # the hinge about the coupler line, held by the lock
+LINKS = sf.LINKS
+
+
+def parameters(folder: str | pathlib.Path) -> dict[str, float]:
+    """Lengths [m], masses [kg], CoM offsets [m], inertias [kg m^2] from the folder's xacro."""
+    return numeric_properties(pathlib.Path(folder) / "robot.urdf.xacro")
+
+
+def loop_jets(P: dict, th: np.ndarray, spin: float) -> dict:
+    """The loop's jets in th and the coupler's axes for the lock angle `spin` [rad].
+
+    Returns:
+        ``A``, ``B``, ``phi``, ``cos_arg`` as ``spatial_fourbar.loop_jets``; ``coupler_axes``
+        (three jets); ``y_hinge`` (N, 3): the axis of ``ball_y``; ``u`` (N, 3) [1/(N m) x N m]:
+        the direction of the moment the hinge chain passes at A per unit lock torque (R9).
+    """
+    jets = sf.loop_jets(P, th, BRANCH)
+    e = jets["e"]
+    y1 = sf.unit_jet(sf.cross_jet(sf.constant_jet(sf.Z_AXIS, e[0].shape[0]), e))  # eq. (R4)
+    z1 = sf.cross_jet(e, y1)                                                  # eq. (R4)
+    c, s = np.cos(spin), np.sin(spin)
+    y_c = tuple(c * a + s * b for a, b in zip(y1, z1, strict=True))           # eq. (R4)
+    z_c = tuple(c * b - s * a for a, b in zip(y1, z1, strict=True))           # eq. (R4)
+    zy = np.cross(sf.Z_AXIS, y1[0])
+    u = zy / sf.dot(e[0], zy)[:, None]                                        # eq. (R9)
+    return {**jets, "coupler_axes": (e, y_c, z_c), "y_hinge": y1[0], "u": u}
+
+
+def link_states(P: dict, th, thd, thdd, spin: float) -> dict:
+    """``spatial_fourbar.link_states`` of the RSSR, plus ``"loop"``: loop_jets()."""
+    jets = loop_jets(P, th, spin)
+    return {**sf.link_states(P, jets, jets["coupler_axes"], th, thd, thdd), "loop": jets}
+
+
+def torque_virtual_work(states: dict, gravity) -> np.ndarray:
+    """Crank torque [N m], (N,), by virtual work: eq. (S8) (the locked hinge does not move)."""
+    return sf.torque_virtual_work(states, gravity)
+
+
+def newton_euler(P: dict, states: dict, gravity) -> dict:
+    """Joint and loop wrenches (force [N], moment [N m], (N, 3), world) and the lock torque.
+
+    Returns:
+        ``{"loop1": coupler on rocker about B, "ball": crank on coupler about A (the wrench of
+        each of the three hinges), "rocker_pivot": base on rocker about B0, "crank_pivot":
+        base on crank about O, "lock": lock torque [N m] (N,) on ball_x's child, about e}``.
+    """
+    g = np.asarray(gravity, dtype=float)
+    cr, co, ro, jets = states["crank"], states["coupler"], states["rocker"], states["loop"]
+    A, B, u = jets["A"][0], jets["B"][0], jets["u"]
+    B0 = sf.rocker_pivot(P)
+    m2a, m3b0 = sf.moment_about(co, A, g), sf.moment_about(ro, B0, g)
+    delta, w = B - A, B - B0
+    M = np.zeros((A.shape[0], 4, 4))                    # unknowns (f, lock): eq. (R10)
+    M[:, 0, 1], M[:, 0, 2], M[:, 1, 2] = -delta[:, 2], delta[:, 1], -delta[:, 0]  # [delta]x
+    M[:, 1, 0], M[:, 2, 0], M[:, 2, 1] = delta[:, 2], -delta[:, 1], delta[:, 0]
+    M[:, :3, 3] = -u
+    M[:, 3, :3] = np.cross(sf.Y_AXIS, w)
+    rhs = np.concatenate([-m2a, (m3b0 @ sf.Y_AXIS)[:, None]], axis=1)
+    x = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
+    f, lock = x[:, :3], x[:, 3]
+    m_a = lock[:, None] * u                              # eq. (R9)
+    f_a = co["m"] * (co["a"] - g) + f                    # eq. (R11)
+    f_d = ro["m"] * (ro["a"] - g) - f                    # eq. (R11)
+    m_d = m3b0 - np.cross(w, f)                          # eq. (R11)
+    f_o = cr["m"] * (cr["a"] - g) + f_a                  # eq. (R12)
+    m_o = sf.moment_about(cr, np.zeros(3), g) + np.cross(A, f_a) + m_a  # eq. (R12)
+    return {"loop1": (f, 0.0 * f), "ball": (f_a, m_a), "rocker_pivot": (f_d, m_d),
+            "crank_pivot": (f_o, m_o), "lock": lock}
+
+
+def solve(mechanism, trajectory) -> pd.DataFrame:
+    """Section-9 analytic model: crank torque, tree-joint, loop wrenches and lock reaction.
+
+    Args:
+        mechanism: the Mechanism (uses ``.folder``, ``.gravity`` [m/s^2] (3,), ``.locked``
+            and ``.initial_configuration[ball_x]`` [rad], the lock angle).
+        trajectory: ``.t`` (N,) [s], ``.q``, ``.qd``, ``.qdd`` (N, 1): the crank angle [rad]
+            and its rates; ``.gravity`` (optional, m/s^2): a magnitude overriding the
+            mechanism's (``effective_gravity``, the engines' rule).
+
+    Returns:
+        ``t``, ``act_crank_pivot`` [N m], ``<joint>_{fx..mz}`` for every moving joint,
+        ``loop1_{fx..mz}`` and ``lock_ball_x`` [N m].
+
+    Raises:
+        ValueError: the mechanism does not lock ball_x (the model assumes the lock).
+    """
+    if tuple(mechanism.locked) != (LOCKED,):
+        raise ValueError(f"rssr_analytic assumes locked_joints: [{LOCKED}]")
+    spin = float(mechanism.initial_configuration.get(LOCKED, 0.0))
+    P = parameters(mechanism.folder)
+    q, qd, qdd = (np.asarray(x, dtype=float)[:, 0] for x in
+                  (trajectory.q, trajectory.qd, trajectory.qdd))
+    g = effective_gravity(mechanism, getattr(trajectory, "gravity", None))
+    states = link_states(P, q, qd, qdd, spin)
+    ne = newton_euler(P, states, g)
+    cols = {"t": np.asarray(trajectory.t, dtype=float),
+            "act_crank_pivot": torque_virtual_work(states, g)}
+    for name in ("crank_pivot", "ball_z", "ball_y", "ball_x", "rocker_pivot", "loop1"):
+        f, m = ne["ball" if name.startswith("ball") else name]
+        cols.update({f"{name}_f{a}": f[:, k] for k, a in enumerate("xyz")})
+        cols.update({f"{name}_m{a}": m[:, k] for k, a in enumerate("xyz")})
+    cols[f"lock_{LOCKED}"] = ne["lock"]
+    return pd.DataFrame(cols)
