@@ -1,4 +1,4 @@
-"""The project's own test mechanisms (models/fourbar_planar, models/rsur_spatial).
+"""The project's own test mechanisms (models/fourbar_planar, rsur_spatial, rssr_spatial).
 
 Their analytical models are checked without the project's engines: finite differences of the
 closed-form kinematics, the power balance, virtual work against Newton-Euler, and a Pinocchio

@@ -1,9 +1,10 @@
 """Numeric ``<xacro:property>`` values of a xacro file: the parameters of a mechanism folder.
 
-The project's own test mechanisms (``models/fourbar_planar``, ``models/rsur_spatial``) keep
-their parameters as plain-number xacro properties, each with its unit and source in a comment,
-so that the tree and the analytical model read one source. Properties whose value is an
-expression (``${...}``) or not a number are derived inside the xacro and are not returned.
+The project's own test mechanisms (``models/fourbar_planar``, ``rsur_spatial``,
+``rssr_spatial``) keep their parameters as plain-number xacro properties, each with its unit
+and source in a comment, so that the tree and the analytical model read one source.
+Properties whose value is an expression (``${...}``) or not a number are derived inside the
+xacro and are not returned.
 """
 
 from __future__ import annotations
