@@ -174,3 +174,12 @@ def torque_virtual_work(states: dict, gravity) -> np.ndarray:
     g = np.asarray(gravity, dtype=float)
     return sum(s["m"] * dot(s["a"] - g, s["p1"]) + dot(euler(s), s["w1"])
                for link, s in states.items() if link in LINKS)
+
+
+def wrench_columns(wrenches: dict) -> dict[str, np.ndarray]:
+    """``{name: (force (N, 3), moment (N, 3))}`` -> ``{name_fx: ..., name_mz: ...}`` (section 9)."""
+    cols = {}
+    for name, (f, m) in wrenches.items():
+        cols.update({f"{name}_f{a}": f[:, k] for k, a in enumerate("xyz")})
+        cols.update({f"{name}_m{a}": m[:, k] for k, a in enumerate("xyz")})
+    return cols

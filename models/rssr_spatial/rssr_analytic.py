@@ -120,9 +120,8 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
     ne = newton_euler(P, states, g)
     cols = {"t": np.asarray(trajectory.t, dtype=float),
             "act_crank_pivot": torque_virtual_work(states, g)}
-    for name in ("crank_pivot", "ball_z", "ball_y", "ball_x", "rocker_pivot", "loop1"):
-        f, m = ne["ball" if name.startswith("ball") else name]
-        cols.update({f"{name}_f{a}": f[:, k] for k, a in enumerate("xyz")})
-        cols.update({f"{name}_m{a}": m[:, k] for k, a in enumerate("xyz")})
+    cols.update(sf.wrench_columns({
+        name: ne["ball" if name.startswith("ball") else name]
+        for name in ("crank_pivot", "ball_z", "ball_y", "ball_x", "rocker_pivot", "loop1")}))
     cols[f"lock_{LOCKED}"] = ne["lock"]
     return pd.DataFrame(cols)

@@ -87,17 +87,6 @@ def newton_euler(P: dict, states: dict, gravity) -> dict[str, tuple[np.ndarray, 
             "crank_pivot": (f_o, m_o)}
 
 
-def wrench_columns(wrenches: dict) -> dict[str, np.ndarray]:
-    """``{name: (force, moment)}`` -> ``{name_fx: ..., name_mz: ...}`` (section 9 order)."""
-    cols = {}
-    for name, (f, m) in wrenches.items():
-        for k, axis in enumerate("xyz"):
-            cols[f"{name}_f{axis}"] = f[:, k]
-        for k, axis in enumerate("xyz"):
-            cols[f"{name}_m{axis}"] = m[:, k]
-    return cols
-
-
 def solve(mechanism, trajectory) -> pd.DataFrame:
     """Section-9 analytic model: crank torque, every tree-joint wrench and the loop wrench.
 
@@ -122,4 +111,4 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
                 "ball_x": ne["ball"], "rocker_pivot": ne["rocker_pivot"], "loop1": ne["loop1"]}
     return pd.DataFrame({"t": np.asarray(trajectory.t, dtype=float),
                          "act_crank_pivot": torque_virtual_work(states, g),
-                         **wrench_columns(wrenches)})
+                         **sf.wrench_columns(wrenches)})
