@@ -44,7 +44,8 @@ CLOSURE = 1e-12  # [m]: issue 4
 FORCE_ROUNDOFF = 1e-10  # [N, N m]: identities of one engine, round-off tier
 GATE_RMSE, GATE_MAX = 1e-10, 1e-9  # [N, N m]: issue 4 agreement gates
 VARIANTS = [("tripteron", "modified"), ("tripteron", "original"), ("rps", "modified")]
-TRAJ_FILES = sorted(glob.glob(str(TRAJECTORIES / "*.toml")))
+TRAJ_FILES = sorted(p for p in glob.glob(str(TRAJECTORIES / "*.toml"))  # the papers' only
+                    if Path(p).name.split("_")[0] in ("tripteron", "rps"))
 
 
 @pytest.fixture(scope="module")

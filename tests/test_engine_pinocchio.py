@@ -28,6 +28,7 @@ CLOSURE = 1e-12  # [m]
 ROUNDOFF = 1e-10  # [N, N m, W]
 GATE_RMSE, GATE_MAX = 1e-10, 1e-9  # [N, N m]
 CASES = [(p.stem, v) for p in sorted(TRAJECTORIES.glob("*.toml"))
+         if p.stem.split("_")[0] in ("tripteron", "rps")  # the papers' mechanisms only
          for v in (("modified", "original") if p.stem.startswith("tripteron") else ("modified",))]
 
 
