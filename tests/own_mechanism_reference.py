@@ -128,7 +128,7 @@ class Reference:
                              f"{np.linalg.norm(r):.3g}")
 
     def solve(self, motion: Motion, q0: np.ndarray):
-        """Per sample: q, v, a, tau_act, lambda, the lstsq residual and J_c."""
+        """Per sample: q, v, a, tau_act, closure multipliers, lock reactions, residual, J_c."""
         m, d = self.model, self.data
         out = []
         q = q0.copy()
