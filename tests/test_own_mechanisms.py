@@ -326,3 +326,12 @@ def test_xacro_properties_reader(tmp_path):
         with pytest.raises(InputError) as info:
             numeric_properties(path)
         assert str(path) in str(info.value)
+
+
+def test_rssr_model_refuses_a_mechanism_without_its_lock():
+    """The RSSR model holds the coupler spin by the lock: without it the motion is undetermined."""
+    mech = _mechanism("rssr_spatial")
+    mech.locked = ()
+    motion = load_motion(TRAJECTORIES / "rssr_spatial_revolution.toml", mech.actuated, every=500)
+    with pytest.raises(InputError, match="locked_joints"):
+        _module("rssr_spatial").solve(mech, motion)

@@ -16,6 +16,7 @@ import numpy as np
 import pandas as pd
 
 from tripteron_rps import spatial_fourbar as sf
+from tripteron_rps.errors import InputError
 from tripteron_rps.mechanism.description import effective_gravity
 from tripteron_rps.xacro_properties import numeric_properties
 
@@ -107,10 +108,12 @@ def solve(mechanism, trajectory) -> pd.DataFrame:
         ``loop1_{fx..mz}`` and ``lock_ball_x`` [N m].
 
     Raises:
-        ValueError: the mechanism does not lock ball_x (the model assumes the lock).
+        InputError: the mechanism does not lock ball_x (the model assumes the lock).
     """
     if tuple(mechanism.locked) != (LOCKED,):
-        raise ValueError(f"rssr_analytic assumes locked_joints: [{LOCKED}]")
+        raise InputError(f"rssr_analytic assumes locked_joints: [{LOCKED}], the yaml has "
+                         f"{list(mechanism.locked)}", file=pathlib.Path(mechanism.folder)
+                         / "robot.yaml")
     spin = float(mechanism.initial_configuration.get(LOCKED, 0.0))
     P = parameters(mechanism.folder)
     q, qd, qdd = (np.asarray(x, dtype=float)[:, 0] for x in
