@@ -35,7 +35,7 @@ from tripteron_rps.engines import pinocchio as pe
 from tripteron_rps.errors import TripteronRpsError, WorkspaceError
 from tripteron_rps.params import MODELS_DIR
 from tripteron_rps.rps_kinematics import kinematics as rps_kinematics
-from tripteron_rps.trajectory import Trajectory
+from tripteron_rps.trajectory import Trajectory, peek_mechanism
 from tripteron_rps.tripteron_kinematics import singularity_measure
 
 MODELS = ("analytic", "pinocchio", "mujoco")
@@ -232,9 +232,12 @@ def test_rps_measure_is_the_closure_jacobian_ratio_by_finite_differences():
 
 
 def test_catalogue_trajectories_are_far_from_the_threshold():
-    """Every catalogue trajectory stays at least 10x above singular_tol (min measure)."""
+    """Every catalogue trajectory of the two papers' mechanisms stays at least 10x above
+    singular_tol (min measure)."""
     folder = MODELS_DIR.parent / "validate" / "trajectories"
     for path in sorted(folder.glob("*.toml")):
+        if peek_mechanism(path) not in ("tripteron", "rps"):
+            continue  # a mechanism folder's trajectory: the generic engines' own measure
         traj = load_trajectory(path)
         params = TRIPTERON if traj.mechanism == "tripteron" else RPS
         assert workspace.singularity_measure(params, traj).min() >= 10 * params.singular_tol
