@@ -160,7 +160,7 @@ def test_baumgarte_closes_an_opened_loop(mechanism):
     e'(0) = 0, so the largest one follows e0 (1 + w t) exp(-w t); with w = 0 it stays e0."""
     params = load_params(mechanism).with_gravity(0.0)
     traj = _sines(mechanism, 61, np.zeros(1))
-    q0, _ = pf._initial_state(params, traj, "modified")
+    q0 = pf._exact_states(params, traj, "modified", [0])[0][0]
     h, w = 1e-3, pf.BAUMGARTE_OMEGA  # [s], [rad/s]
     for omega in (w, 0.0):
         fwd = pf._Forward(params, "modified", omega)

@@ -11,6 +11,7 @@ import pytest
 from validate.__main__ import main
 from validate.compare import compare_tables
 from validate.gates import load_tiers
+from validate.reportdir import MARKER
 from validate.report import read_results, render_readme, results_csv, results_frame
 from validate.runner import perturbed
 
@@ -70,6 +71,7 @@ def test_bad_input_runs_the_rest_and_leaves_reports_intact(short, tmp_path, caps
     reports = tmp_path / "r"
     reports.mkdir()
     (reports / "results.csv").write_text("previous\n")
+    (reports / MARKER).write_text('{"files": ["results.csv"]}\n')  # a report of the harness
     bad = tmp_path / "unreachable.toml"
     bad.write_text(SHORT.replace('X = "0.7 + 0.1*sin(4*t)"', 'X = "0.7 - 3*t"'))
     status = main([str(bad), str(short), "--reports", str(reports), "--jobs", "2"])
@@ -78,7 +80,7 @@ def test_bad_input_runs_the_rest_and_leaves_reports_intact(short, tmp_path, caps
     assert f"error: {bad}: t=" in err and "limb " in err
     assert "tripteron/short_eq71" in err  # the good case still ran (progress line)
     assert (reports / "results.csv").read_text() == "previous\n"
-    assert sorted(p.name for p in reports.iterdir()) == ["results.csv"]
+    assert sorted(p.name for p in reports.iterdir()) == [MARKER, "results.csv"]
 
 
 def test_pose_sign_is_not_an_error():

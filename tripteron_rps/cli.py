@@ -3,30 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
-import tempfile
 import warnings
-from pathlib import Path
 
 from .api import MODELS, VARIANTS, solve
 from .errors import TripteronRpsError
+from .output import Terminated, check_not_input, sigterm_raises, write_table
 from .params import load_params
 from .trajectory import load_trajectory
-
-
-def write_csv_atomic(table, out):
-    """Write a table as CSV at full precision; the file appears only once it is complete."""
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            table.to_csv(f, index=False, float_format="%.17g")
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _parser():
@@ -68,14 +52,20 @@ def main(argv=None):
     """Run the command line; returns the exit status (0 ok, 2 bad input)."""
     args = _parser().parse_args(argv)
     warnings.showwarning = _warning_line
+    with sigterm_raises():
+        return _run(args)
+
+
+def _run(args):
     try:
+        check_not_input(args.out, (args.trajectory, args.params))  # before the work, not after
         params = load_params(args.params or args.mechanism)
         if params.mechanism != args.mechanism:
             raise TripteronRpsError(f"parameter file is for {params.mechanism!r}",
                                     file=args.params)
         traj = load_trajectory(args.trajectory, mechanism=args.mechanism)
         table = solve(params, traj, model=args.model, variant=args.variant)
-        write_csv_atomic(table, args.out)
+        write_table(table, args.out, inputs=(args.trajectory, params.source))
         if args.report and args.model != "analytic":
             print(f"info: {engine_report(params, traj, args.model, args.variant)}",
                   file=sys.stderr)
@@ -85,6 +75,10 @@ def main(argv=None):
     except OSError as exc:
         print(f"error: {exc.filename or args.out}: {exc.strerror or exc}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Terminated) as exc:
+        print(f"error: {args.out}: interrupted ({exc or 'SIGINT'}); nothing written",
+              file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
     return 0
 
 

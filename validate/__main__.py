@@ -4,23 +4,38 @@ ARCHITECTURE.md section 6.
 
 Exit status: 0 every gate holds, 1 a gate fails (the failing rows are printed), 2 bad input
 (a trajectory that cannot be read, reached or solved; its error is printed, the other cases
-still run, and nothing is moved into the reports folder).
+still run, and nothing is moved into the reports folder; a bad option or a reports folder the
+harness does not own is refused before anything runs). The reports folder's rules (ownership
+marker, atomic swap, lock) are `validate.reportdir`'s.
 """
 
 from __future__ import annotations
 
 import argparse
+import collections
 import os
-import shutil
 import sys
 import tempfile
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
-from .gates import tier_of
+from tripteron_rps.errors import TripteronRpsError
+from tripteron_rps.output import Terminated, sigterm_raises
+
+from .gates import load_tiers, tier_of
 from .report import read_results, render_readme, results_frame, versions, write_reports
-from .runner import run_case
+from .reportdir import ReportsFolder
+from .runner import (
+    ENGINES,
+    CaseResult,
+    drift_result_rows,
+    drift_task,
+    internal_error,
+    parse_perturbations,
+    run_case,
+    worker_init,
+)
 
 ROOT = Path(__file__).resolve().parent.parent
 TRAJECTORIES = Path(__file__).resolve().parent / "trajectories"
@@ -48,32 +63,93 @@ def _parser():
     return p
 
 
-def _perturbations(specs):
-    out = {}
-    for spec in specs:
-        try:
-            model, rest = spec.split(":", 1)
-            field, factor = rest.split("=", 1)
-            out.setdefault(model, {})[field] = float(factor)
-        except ValueError:
-            raise SystemExit(f"error: --perturb {spec!r}: expected MODEL:FIELD=FACTOR") from None
-    return out
+def _pool(jobs):
+    return ProcessPoolExecutor(max_workers=jobs, initializer=worker_init,
+                               initargs=(os.getpid(),))
+
+
+def _tasks(paths, plots_dir, perturbations):
+    """Every part of every case: (case index, part name, function, args), longest first."""
+    tasks = []
+    for i, p in enumerate(paths):
+        tasks.append((i, "drift mujoco", drift_task, (str(p), perturbations, "mujoco")))
+        tasks.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False)))
+        tasks.append((i, "drift pinocchio", drift_task, (str(p), perturbations, "pinocchio")))
+    return tasks
 
 
 def _run_all(paths, plots_dir, perturbations, jobs):
-    args = [(str(p), str(plots_dir), perturbations) for p in paths]
-    results = []
-    if jobs > 1 and len(paths) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
-            futures = [pool.submit(run_case, *a) for a in args]
-            for i, fut in enumerate(futures):
-                results.append(fut.result())
-                _progress(i, len(paths), results[-1])
+    """Run every part (`--jobs` processes); returns one merged CaseResult per path."""
+    tasks = _tasks(paths, plots_dir, perturbations)
+    outputs = {}
+    done = [0] * len(paths)
+
+    def finished(task, value):
+        i = task[0]
+        outputs[(i, task[1])] = value
+        done[i] += 1
+        if done[i] == 3:
+            _progress(i, len(paths), _merge(i, paths[i], outputs))
+
+    if jobs > 1 and len(tasks) > 1:
+        pool = _pool(min(jobs, len(tasks)))
+        try:
+            futures = {pool.submit(_guarded, t[2], t[3]): t for t in tasks}
+            for fut in as_completed(futures):
+                finished(futures[fut], fut.result())
+        except BaseException:
+            _end_pool(pool)
+            raise
+        pool.shutdown()
     else:
-        for i, a in enumerate(args):
-            results.append(run_case(*a))
-            _progress(i, len(paths), results[-1])
-    return results
+        for t in tasks:
+            finished(t, _guarded(t[2], t[3]))
+    return [_merge(i, p, outputs) for i, p in enumerate(paths)]
+
+
+def _end_pool(pool):
+    """Stop the pool now: cancel what has not started and kill the workers.
+
+    On an error or an interrupt the harness does not wait for the running cases.
+    """
+    processes = list(getattr(pool, "_processes", {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.kill()
+    for proc in processes:
+        proc.join(timeout=5)
+
+
+def _guarded(fn, args):
+    """Run one part; a bad input or a bug becomes ("error", message) (run_case reports its own)."""
+    try:
+        return fn(*args)
+    except TripteronRpsError as exc:
+        return ("error", str(exc.located(file=args[0]) if exc.file is None else exc))
+    except Exception as exc:
+        return ("error", internal_error(args[0], exc))
+
+
+def _merge(i, path, outputs):
+    """The case's CaseResult with its drift rows added (or the first error of its parts)."""
+    case = outputs[(i, "case")]
+    result = CaseResult(path=case.path, mechanism=case.mechanism, trajectory=case.trajectory,
+                        rows=list(case.rows), seconds=dict(case.seconds), error=case.error,
+                        notes=list(case.notes))
+    if result.error:
+        return result
+    worst = {}
+    for engine in ENGINES:
+        value = outputs[(i, f"drift {engine}")]
+        if isinstance(value, tuple) and value and value[0] == "error":
+            result.error, result.rows = value[1], []
+            return result
+        worst[engine], result.seconds[f"drift {engine}"] = value
+    if all(w is not None for w in worst.values()):
+        result.rows += drift_result_rows(result.mechanism, result.trajectory, worst,
+                                         load_tiers())
+    return result
 
 
 def _progress(i, n, result):
@@ -139,67 +215,79 @@ def _stale(committed_dir, csv_text):
 def main(argv=None):
     """Run the harness; returns the exit status."""
     args = _parser().parse_args(argv)
-    perturbations = _perturbations(args.perturb)
+    with sigterm_raises():
+        try:
+            return _main(args)
+        except TripteronRpsError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except (KeyboardInterrupt, Terminated) as exc:
+            print(f"error: interrupted ({exc or 'SIGINT'}); the reports folder is unchanged",
+                  file=sys.stderr)
+            return 130 if isinstance(exc, KeyboardInterrupt) else 143
+
+
+def _main(args):
+    if args.jobs < 1:
+        raise TripteronRpsError(f"--jobs {args.jobs}: needs at least 1")
+    perturbations = parse_perturbations(args.perturb)
     paths = [Path(p) for p in args.trajectories] or sorted(TRAJECTORIES.glob("*.toml")) + sorted(
         TRAJECTORIES.glob("*.csv"))
     if args.trajectories and not args.reports and not args.check:
-        print("error: name a --reports DIR for your own trajectories (reports/ holds the "
-              "committed report of the catalogue)", file=sys.stderr)
-        return 2
+        raise TripteronRpsError("name a --reports DIR for your own trajectories (reports/ holds "
+                                "the committed report of the catalogue)")
+    by_stem = collections.defaultdict(list)
+    for p in paths:
+        by_stem[p.stem].append(str(p))
+    for stem, same in by_stem.items():
+        if len(same) > 1:
+            raise TripteronRpsError(f"trajectories {' and '.join(same)} share the name {stem!r} "
+                                    "(the report's rows and plots are named by it); rename one")
     reports = Path(args.reports) if args.reports else REPORTS
+    if args.check:
+        with tempfile.TemporaryDirectory(prefix="tripteron-rps-check-") as tmp:
+            return _run(args, paths, perturbations, Path(tmp), reports, None)
+    folder = ReportsFolder(reports)
+    with folder.session() as staging:
+        return _run(args, paths, perturbations, staging, reports, folder)
+
+
+def _run(args, paths, perturbations, staging, reports, folder):
+    """Run the cases into `staging`; swap it into `folder` (None: --check, compare only)."""
     start = time.perf_counter()
-    with tempfile.TemporaryDirectory(prefix=".validate-", dir=reports.parent if
-                                     reports.parent.exists() else None) as tmp:
-        staging = Path(tmp) / "reports"
-        (staging / "plots").mkdir(parents=True)
-        results = _run_all(paths, staging / "plots", perturbations, max(1, args.jobs))
-        errors = [r.error for r in results if r.error]
-        rows = [row for r in results for row in r.rows]
-        for e in errors:
-            print(f"error: {e}", file=sys.stderr)
-        if not rows:
-            print("error: no case ran", file=sys.stderr)
-            return 2
-        env = versions()
-        csv_text = write_reports(staging, rows, env)
-        df = results_frame(rows)
-        print(_summary(df))
-        failed = df[~df.passed]
-        for r in failed.itertuples():
-            print(f"FAIL {r.mechanism}/{r.trajectory} {r.model_a} vs {r.model_b} {r.quantity}: "
-                  f"rmse {r.rmse:.3e} max_abs {r.max_abs:.3e} > tol {r.tol:.1e}", file=sys.stderr)
-        print(f"{len(results)} cases, {len(df)} rows, {len(failed)} failed, "
-              f"{time.perf_counter() - start:.1f} s wall", file=sys.stderr)
-        if args.check:
-            reasons = _stale(reports, csv_text)
-            for reason in reasons:
-                print(f"stale: {reason}", file=sys.stderr)
-            if errors:
-                return 2
-            return 1 if reasons or len(failed) else 0
+    (staging / "plots").mkdir()
+    results = _run_all(paths, staging / "plots", perturbations, args.jobs)
+    errors = [r.error for r in results if r.error]
+    rows = [row for r in results for row in r.rows]
+    for e in errors:
+        print(f"error: {e}", file=sys.stderr)
+    for r in results:
+        for note in r.notes:
+            print(f"note: {note}", file=sys.stderr)
+    if not rows:
+        print("error: no case ran", file=sys.stderr)
+        return 2
+    csv_text = write_reports(staging, rows, versions())
+    df = results_frame(rows)
+    print(_summary(df))
+    failed = df[~df.passed]
+    for r in failed.itertuples():
+        print(f"FAIL {r.mechanism}/{r.trajectory} {r.model_a} vs {r.model_b} {r.quantity}: "
+              f"rmse {r.rmse:.3e} max_abs {r.max_abs:.3e} > tol {r.tol:.1e}", file=sys.stderr)
+    print(f"{len(results)} cases, {len(df)} rows, {len(failed)} failed, "
+          f"{time.perf_counter() - start:.1f} s wall", file=sys.stderr)
+    if folder is None:
+        reasons = _stale(reports, csv_text)
+        for reason in reasons:
+            print(f"stale: {reason}", file=sys.stderr)
         if errors:
-            print("error: bad input; reports left unchanged", file=sys.stderr)
             return 2
-        _replace(staging, reports)
+        return 1 if reasons or len(failed) else 0
+    if errors:
+        print("error: bad input; reports left unchanged", file=sys.stderr)
+        return 2
+    folder.commit()
     return 1 if len(failed) else 0
-
-
-def _replace(staging, reports):
-    """Move the finished reports into place, keeping files of the old folder we do not own."""
-    reports.mkdir(parents=True, exist_ok=True)
-    keep = {"bench.md"}
-    old = Path(tempfile.mkdtemp(prefix=".old-", dir=reports.parent))
-    for item in reports.iterdir():
-        if item.name not in keep:
-            shutil.move(str(item), old / item.name)
-    try:
-        for item in staging.iterdir():
-            shutil.move(str(item), reports / item.name)
-    except BaseException:
-        for item in old.iterdir():
-            shutil.move(str(item), reports / item.name)
-        raise
-    shutil.rmtree(old)
 
 
 if __name__ == "__main__":

@@ -5,9 +5,14 @@
 - ``forward_acc``: the analytical actuator forces fed to an engine's forward dynamics
   (Pinocchio `constraintDynamics`, MuJoCo `mj_forward`) at each sample; error of the actuated
   accelerations against the trajectory's [m/s^2].
-- ``drift_1s``, ``drift_end``: RK4 forward simulation of the engine from the exact initial state
-  under the analytical actuator forces; distance of the end-effector (Tripteron) or platform
-  centroid (3-RPS) from the trajectory after 1 s and at the end [m].
+- ``drift_window``: windowed RK4 replay of the engine under the analytical actuator forces:
+  every `WINDOW` seconds the simulation restarts from the trajectory's exact state, and each
+  window's figure is the largest distance of the end-effector (Tripteron) or platform centroid
+  (3-RPS) from the trajectory within it [m]; the row's max_abs is the worst window, its rmse
+  the RMS over the windows, its n_samples the number of windows. A fixed horizon measures the
+  model, not the trajectory's length: these mechanisms are open-loop unstable under prescribed
+  forces, so the drift of a single replay over the whole trajectory grows exponentially with
+  the trajectory's duration.
 """
 
 from __future__ import annotations
@@ -17,11 +22,16 @@ import importlib
 import numpy as np
 
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import rk4
 
 from .compare import error_row
 
 ACT = {"tripteron": ["act_x", "act_y", "act_z"], "rps": ["act_1", "act_2", "act_3"]}
 ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
+#: Replay window of ``drift_window`` [s]: short enough that the open-loop instability amplifies
+#: an error by a bounded factor (gates.toml gives the measured figures), long enough that a 1 %
+#: mass error in the actuator forces drifts far above the gate.
+WINDOW = 0.5
 
 
 def actuated(params, traj, level):
@@ -36,7 +46,8 @@ def actuated(params, traj, level):
     return x
 
 
-def _cols(mechanism, names):
+def cols(mechanism, names):
+    """Column indices of `names` in the section-5 table of `mechanism`."""
     index = {c: i for i, c in enumerate(COLUMNS[mechanism])}
     return [index[n] for n in names]
 
@@ -48,7 +59,7 @@ def energy_rows(params, traj, tables, tiers):
     speed = actuated(params, traj, "qd")
     rows = []
     for name, table in tables.items():
-        power = np.sum(table[:, _cols(mech, ACT[mech])] * speed, axis=1)
+        power = np.sum(table[:, cols(mech, ACT[mech])] * speed, axis=1)
         rows.append(error_row(mech, traj.name, name, "-", "energy", power - rate, tiers))
     return rows
 
@@ -56,7 +67,7 @@ def energy_rows(params, traj, tables, tiers):
 def forward_rows(params, traj, analytic_table, tiers):
     """Actuated accelerations of each engine's forward dynamics under the analytical forces."""
     mech = traj.mechanism
-    act = analytic_table[:, _cols(mech, ACT[mech])]
+    act = analytic_table[:, cols(mech, ACT[mech])]
     expected = actuated(params, traj, "qdd")
     rows = []
     for engine in ("pinocchio", "mujoco"):
@@ -66,28 +77,64 @@ def forward_rows(params, traj, analytic_table, tiers):
     return rows
 
 
-def drift_rows(params, traj, fine, fine_table, reference, tiers):
-    """RK4 drift of each engine under the analytical forces on the half-step grid `fine`.
+def drift_rows(params, fine, act, reference, tiers, window=WINDOW):
+    """Windowed RK4 drift of each engine under the analytical forces on the half-step grid.
 
     Args:
-        params: parameters.
-        traj: the trajectory (coarse grid, RK4 step h).
-        fine: the same trajectory sampled at h / 2 (RK4 needs forces at mid-steps).
-        fine_table: the analytical table on `fine`.
-        reference: the exact positions on the coarse grid [m], shape (N, 3).
+        params: parameters (the engines' own, unperturbed).
+        fine: the trajectory on the half-step grid t_0, t_0 + h/2, ... (odd length; RK4 step h).
+        act: the analytical actuator forces on `fine` [N], shape (len(fine), 3).
+        reference: the exact positions on the coarse grid fine.t[::2] [m], shape (N, 3).
         tiers: tolerance tiers.
+        window: replay window [s] (rounded to a whole number of RK4 steps, at least one).
+
+    Returns:
+        One ``drift_window`` row per engine.
     """
-    mech = traj.mechanism
-    act = fine_table[:, _cols(mech, ACT[mech])]
-    t = traj.t
-    rows = []
-    for engine in ("pinocchio", "mujoco"):
-        module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
-        pos = module.simulate(params, fine, act)
-        dist = np.linalg.norm(pos - reference, axis=1)
-        marks = [("drift_end", len(t) - 1)]
-        if t[-1] - t[0] >= 1.0 - 1e-9:
-            marks.insert(0, ("drift_1s", int(np.argmin(np.abs(t - t[0] - 1.0)))))
-        for quantity, k in marks:
-            rows.append(error_row(mech, traj.name, engine, "-", quantity, dist[k:k + 1], tiers))
-    return rows
+    every = window_steps(fine.t, window)
+    return [error_row(fine.mechanism, fine.name, engine, "-", "drift_window",
+                      window_drift(engine, params, fine, act, reference, every), tiers)
+            for engine in ("pinocchio", "mujoco")]
+
+
+def window_drift(engine, params, fine, act, reference, every):
+    """Worst distance from the trajectory in each window of one engine's windowed replay [m].
+
+    Args:
+        engine: ``"pinocchio"`` or ``"mujoco"``.
+        params: the engine's parameters.
+        fine: half-step grid, starting at a window's start.
+        act: actuator forces on `fine` [N], shape (len(fine), 3).
+        reference: exact positions on fine.t[::2] [m], shape (N, 3).
+        every: RK4 steps per window.
+
+    Returns:
+        shape (W,), one figure per window.
+    """
+    module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
+    pos = module.simulate(params, fine, act, restart_every=every)
+    return window_worst(np.linalg.norm(pos - reference, axis=1), every)
+
+
+def window_steps(t_fine, window=WINDOW):
+    """RK4 steps per replay window on the half-step grid `t_fine` [s] (at least one)."""
+    h = t_fine[2] - t_fine[0]
+    return max(1, int(round(window / h)))
+
+
+def window_worst(dist, every):
+    """Largest distance of each window of a windowed replay (`rk4.restart_samples`), shape (W,).
+
+    `dist` (N,) is on the coarse grid; window j covers the samples after its start up to and
+    including the next start (where the replay still holds the window's end state).
+    """
+    starts = rk4.restart_samples(dist.size, every)
+    return np.maximum.reduceat(dist[1:], starts)
+
+
+def left_out_row(mechanism, trajectory, quantity, engine):
+    """A row for a check that was not run: no figures (empty), not gated (passes)."""
+    nan = float("nan")
+    return {"mechanism": mechanism, "trajectory": trajectory, "model_a": engine, "model_b": "-",
+            "quantity": quantity, "n_samples": 0, "rmse": nan, "max_abs": nan, "tol": None,
+            "passed": True}

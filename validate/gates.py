@@ -34,22 +34,17 @@ def load_tiers(path=GATES_FILE):
 CHECK_TIERS = {
     "energy": ("energy", "energy"),
     "forward_acc": ("forward_exact", "forward_soft"),
-    "drift_1s": ("drift_exact", "drift_soft"),
-    "drift_end": ("drift_exact", "drift_soft_end"),
+    "drift_window": ("drift_exact", "drift_soft"),
 }
-# The 3-RPS under constant actuator forces and gravity is unstable (tilt-mode eigenvalue of the
-# leg-acceleration sensitivity 54.8 1/s^2 at home: errors grow e-fold every 0.135 s), so a
-# simulation's drift measures that growth more than the model: its 1 s drift has a tier of its
-# own and its drift at the end is reported without a gate.
-RPS_DRIFT_TIERS = {"drift_1s": ("drift_exact_rps", "drift_soft"), "drift_end": (None, None)}
+# The 3-RPS replay has tiers of its own (its larger step and faster instability, gates.toml).
+RPS_DRIFT_TIERS = {"drift_window": ("drift_exact_rps", "drift_soft_rps")}
 
 
 def tier_of(model_a, model_b, quantity, mechanism="tripteron"):
     """Name of the tier gating a row, or None for a row reported without a gate.
 
     Rows of the over-constrained Tripteron's joint moments are indeterminate (ARCHITECTURE.md
-    section 5: three self-stress couples) and are not gated; nor is the 3-RPS's drift at the
-    end of a simulation (`RPS_DRIFT_TIERS`).
+    section 5: three self-stress couples) and are not gated.
     """
     if model_b == "-":
         table = RPS_DRIFT_TIERS if mechanism == "rps" and quantity in RPS_DRIFT_TIERS else (

@@ -14,7 +14,7 @@ from tripteron_rps.columns import column_groups
 from .compare import RESULT_COLUMNS, model_pairs
 from .gates import CHECK_TIERS, load_tiers
 
-QUANTITY_UNITS = {"energy": "W", "forward_acc": "m/s^2", "drift_1s": "m", "drift_end": "m",
+QUANTITY_UNITS = {"energy": "W", "forward_acc": "m/s^2", "drift_window": "m",
                   "pose": "m, -", "act": "N"}
 MOMENT_UNIT = "N m"
 
@@ -23,7 +23,13 @@ def versions():
     """Versions printed in the report header."""
     import importlib.metadata as md
 
-    out = {"tripteron-rps": md.version("tripteron-rps"), "python": platform.python_version()}
+    import tripteron_rps
+
+    try:
+        own = md.version("tripteron-rps")
+    except md.PackageNotFoundError:  # run from a checkout (PYTHONPATH), not installed
+        own = tripteron_rps.__version__
+    out = {"tripteron-rps": own, "python": platform.python_version()}
     for name in ("numpy", "mujoco", "pin"):
         out[name] = md.version(name)
     return out
@@ -128,6 +134,12 @@ def _pair_table(mech, sub):
     return lines
 
 
+def _check_cell(r):
+    if r.n_samples == 0:
+        return "left out (see the notes)"
+    return f"{_cell(r)} (tol {r.tol:.0e})" if not np.isnan(r.tol) else f"{_cell(r)} (not gated)"
+
+
 def _check_table(mech, sub):
     """Checks of one model (energy balance, forward accelerations, RK4 drift)."""
     one = sub[sub.model_b == "-"]
@@ -139,9 +151,7 @@ def _check_table(mech, sub):
              "|" + " --- |" * (2 + len(checks))]
     for (traj, a), g in one.groupby(["trajectory", "model_a"], sort=False):
         by_q = {r.quantity: r for r in g.itertuples()}
-        cells = [(f"{_cell(r)} (tol {r.tol:.0e})" if not np.isnan(r.tol) else
-                  f"{_cell(r)} (not gated)") if (r := by_q.get(q)) is not None else ""
-                 for q in checks]
+        cells = [_check_cell(r) if (r := by_q.get(q)) is not None else "" for q in checks]
         lines.append(f"| {traj} | {a} | " + " | ".join(cells) + " |")
     return lines
 
@@ -156,11 +166,16 @@ def _notes():
             "- `forward_acc`: the analytical actuator forces fed to the engine's forward dynamics",
             "  at each sample (Pinocchio `constraintDynamics`; MuJoCo `mj_forward` with soft",
             f"  constraints, {soft}); error of the actuated accelerations.",
-            "- `drift_1s`, `drift_end`: RK4 forward simulation from the exact initial state under",
-            "  the analytical forces (sampled on the half-step grid); distance of the end-effector",
-            "  (Tripteron) or platform centroid (3-RPS) from the trajectory after 1 s and at the",
-            "  end. The 3-RPS under constant forces and gravity is unstable (errors grow e-fold",
-            "  every 0.135 s), so its drift at the end is reported, not gated.",
+            "- `drift_window`: RK4 forward simulation under the analytical forces (sampled on the",
+            "  half-step grid), restarted from the trajectory's exact state every 0.5 s; the",
+            "  figure of a window is the largest distance of the end-effector (Tripteron) or the",
+            "  platform centroid (3-RPS) from the trajectory in it, max abs is the worst window,",
+            "  RMSE the RMS over the windows (n_samples: the number of windows). The mechanisms",
+            "  are open-loop unstable under prescribed forces, so a fixed window measures the",
+            "  model, not the trajectory's length. The replay runs on every TOML trajectory and on",
+            "  a CSV whose time grid is uniform and which gives both derivative levels (every",
+            "  second sample is an RK4 step); otherwise its row has no figures (left out; the",
+            "  reason is printed by `python -m validate`).",
             ""]
 
 

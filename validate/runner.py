@@ -1,20 +1,34 @@
-"""Run one trajectory through every model and every check: the unit of work of the harness."""
+"""Run one trajectory through every model and every check: the units of work of the harness.
+
+A case is split into parts that `python -m validate --jobs N` runs in parallel processes:
+`run_case` (every model, the pairwise comparison, the energy and forward checks, the plot) and
+`drift_part` (the windowed RK4 replay of one engine, `checks.WINDOW`), so a long trajectory
+keeps more than one core busy. `run_case(..., drift=True)` runs everything in
+this process.
+"""
 
 from __future__ import annotations
 
+import csv
 import dataclasses
+import numbers
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from tripteron_rps import TripteronRpsError, load_params, load_trajectory, solve_array
-from tripteron_rps.columns import COLUMNS
+from tripteron_rps import InputError, TripteronRpsError, load_params, load_trajectory, solve_array
 
 from . import checks, plots
-from .compare import compare_tables, models_of
+from .compare import compare_tables, error_row, models_of
 from .gates import load_tiers
+
+ENGINES = ("pinocchio", "mujoco")
+MODEL_NAMES = ("analytic", "pinocchio", "mujoco", "pinocchio-original", "mujoco-original")
+#: A CSV's grid is uniform when every step is within this fraction of the mean step: RK4 then
+#: takes the odd samples as its half steps (their offset from the mid-point is below 1e-6 h).
+UNIFORM_RTOL = 1e-6
 
 
 @dataclass
@@ -27,41 +41,164 @@ class CaseResult:
     rows: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     error: str | None = None
+    notes: list = field(default_factory=list)
 
 
 def perturbed(params, perturbations):
-    """`params` with fields scaled: ``{"ee_mass": 1.01, "upper.mass": 0.99}``."""
+    """`params` with fields scaled: ``{"ee_mass": 1.01, "upper.mass": 0.99}``.
+
+    Raises:
+        InputError: a field the parameters do not have, or one that is not a number.
+    """
     for dotted, factor in perturbations.items():
         head, _, rest = dotted.partition(".")
-        if not hasattr(params, head):
-            raise TripteronRpsError(f"--perturb: {type(params).__name__} has no field {head!r}")
+        if head not in {f.name for f in dataclasses.fields(params)}:
+            raise InputError(f"--perturb: {type(params).__name__} has no field {head!r}")
         value = getattr(params, head)
         if rest:
+            if not dataclasses.is_dataclass(value):
+                raise InputError(f"--perturb: {head!r} has no sub-fields")
             value = perturbed(value, {rest: factor})
+        elif isinstance(value, bool) or not (isinstance(value, numbers.Real) or (
+                isinstance(value, np.ndarray) and value.dtype.kind == "f")):
+            raise InputError(f"--perturb: {head!r} is not a number")
         else:
-            value = type(value)(np.asarray(value) * factor) if np.ndim(value) == 0 else (
-                np.asarray(value) * factor)
+            value = type(value)(value * factor) if np.ndim(value) == 0 else value * factor
         params = dataclasses.replace(params, **{head: value})
     return params
 
 
-def _fine(traj):
-    """The trajectory re-sampled at half its step (TOML only), for RK4 mid-steps."""
-    if not traj.source.endswith(".toml"):
+def parse_perturbations(specs):
+    """``MODEL:FIELD=FACTOR`` options -> model -> {field: factor}, checked before any case runs.
+
+    Raises:
+        InputError: malformed, unknown model, a field no mechanism has, a factor that is not a
+            finite number.
+    """
+    out = {}
+    bases = [load_params(m) for m in ("tripteron", "rps")]
+    for spec in specs:
+        model, colon, rest = spec.partition(":")
+        name, equals, factor = rest.partition("=")
+        if not (colon and equals and model and name):
+            raise InputError(f"--perturb {spec!r}: expected MODEL:FIELD=FACTOR, e.g. "
+                             "analytic:ee_mass=1.01")
+        if model not in MODEL_NAMES:
+            raise InputError(f"--perturb {spec!r}: unknown model {model!r} (one of "
+                             f"{', '.join(MODEL_NAMES)})")
+        try:
+            value = float(factor)
+        except ValueError:
+            value = float("nan")
+        if not np.isfinite(value):
+            raise InputError(f"--perturb {spec!r}: factor {factor!r} is not a finite number")
+        reasons = []
+        for base in bases:
+            try:
+                perturbed(base, {name: value})
+            except InputError as exc:
+                reasons.append(str(exc).removeprefix("--perturb: "))
+        if len(reasons) == len(bases):
+            raise InputError(f"--perturb {spec!r}: {'; '.join(reasons)}")
+        out.setdefault(model, {})[name] = value
+    return out
+
+
+def _applicable(params, perturbations):
+    """The perturbations whose field this mechanism's parameters have."""
+    ok = {}
+    for name, factor in perturbations.items():
+        try:
+            perturbed(params, {name: factor})
+        except InputError:
+            continue
+        ok[name] = factor
+    return ok
+
+
+def _csv_derivatives_given(traj):
+    """Whether a CSV gives both derivative levels itself (its header; else they were fitted)."""
+    with open(traj.source, encoding="utf-8-sig", newline="") as f:
+        header = {cell.strip() for cell in next(csv.reader(f), [])}
+    return all(f"{n}{s}" in header for n in traj.names for s in ("d", "dd"))
+
+
+def left_out(traj):
+    """Why the windowed replay cannot run on this trajectory, or None when it can.
+
+    It runs on every TOML (re-sampled at half its step) and on a CSV whose grid is uniform and
+    which gives both derivative levels (every second sample is then an RK4 step).
+    """
+    if traj.source.endswith(".toml"):
         return None
-    return load_trajectory(traj.source, refine=2)
+    if len(traj) < 3:
+        return f"{len(traj)} samples: an RK4 step needs three"
+    steps = np.diff(traj.t)
+    if np.max(np.abs(steps - steps.mean())) > UNIFORM_RTOL * steps.mean():
+        return f"the time grid is not uniform (steps {steps.min():.6g} to {steps.max():.6g} s)"
+    if not _csv_derivatives_given(traj):
+        return "the derivatives are not given (fitted ones are not exact enough)"
+    return None
 
 
-def run_case(path, plots_dir=None, perturbations=None):
+def replay_grid(traj):
+    """The half-step grid of the windowed RK4 replay (None when `left_out` says why not).
+
+    TOML: the file re-sampled at half its step (every sample of `traj` bit for bit, and the
+    mid-points). CSV: the file's own samples; a last sample that would leave half an RK4 step
+    is dropped.
+    """
+    if left_out(traj) is not None:
+        return None
+    if traj.source.endswith(".toml"):
+        return load_trajectory(traj.source, refine=2)
+    n = len(traj) - (len(traj) + 1) % 2  # odd
+    return dataclasses.replace(traj, t=traj.t[:n], q=traj.q[:n], qd=traj.qd[:n],
+                               qdd=traj.qdd[:n])
+
+
+def drift_part(path, perturbations, engine):
+    """Worst drift of each window of one engine's windowed replay [m], shape (W,), or None.
+
+    None when the replay is left out (`left_out` says why). The forces are the
+    (perturbed) analytical model's on the half-step grid; the engine is
+    simulated with the unperturbed parameters (so a wrong analytical model drifts).
+    """
+    traj = load_trajectory(path)
+    base = load_params(traj.mechanism)
+    fine = replay_grid(traj)
+    if fine is None:
+        return None
+    analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
+    table = solve_array(analytic, fine)
+    act = table[:, checks.cols(traj.mechanism, checks.ACT[traj.mechanism])]
+    if traj.mechanism == "tripteron":
+        reference = fine.q[::2]
+    else:
+        reference = table[::2, checks.cols("rps", ["px", "py", "pz"])]
+    del table  # only the forces and the reference are kept
+    return checks.window_drift(engine, base, fine, act, reference, checks.window_steps(fine.t))
+
+
+def drift_result_rows(mechanism, trajectory, worst, tiers):
+    """The ``drift_window`` rows from each engine's per-window worst drift (engine -> (W,))."""
+    return [error_row(mechanism, trajectory, engine, "-", "drift_window", worst[engine], tiers)
+            for engine in ENGINES]
+
+
+def run_case(path, plots_dir=None, perturbations=None, drift=True):
     """Run every model and check on one trajectory file.
 
     Args:
         path: trajectory file.
         plots_dir: where to write ``<trajectory>.png`` (None: no plot).
-        perturbations: model name -> {dotted field: factor}, to show that a gate can fail.
+        perturbations: model name -> {dotted field: factor}, to show that a gate can fail
+            (fields this mechanism does not have are skipped).
+        drift: run the windowed replay here too (False: the caller runs `drift_part`).
 
     Returns:
-        CaseResult; `error` is the located message of a bad input (the case then has no rows).
+        CaseResult; `error` is the located message of a bad input (the case then has no rows);
+        `notes` says which checks were left out and why.
     """
     result = CaseResult(path=str(path))
     perturbations = perturbations or {}
@@ -72,24 +209,22 @@ def run_case(path, plots_dir=None, perturbations=None):
         tiers = load_tiers()
         tables = {}
         for name, model, variant in models_of(traj.mechanism):
-            params = perturbed(base, perturbations.get(name, {}))
+            params = perturbed(base, _applicable(base, perturbations.get(name, {})))
             start = time.perf_counter()
             tables[name] = solve_array(params, traj, model=model, variant=variant)
             result.seconds[name] = time.perf_counter() - start
         rows = compare_tables(traj.mechanism, traj.name, tables, tiers)
         start = time.perf_counter()
         rows += checks.energy_rows(base, traj, tables, tiers)
-        analytic = perturbed(base, perturbations.get("analytic", {}))
         rows += checks.forward_rows(base, traj, tables["analytic"], tiers)
-        fine = _fine(traj)
-        if fine is not None:
-            fine_table = solve_array(analytic, fine)
-            if traj.mechanism == "tripteron":
-                reference = traj.q
-            else:
-                index = [COLUMNS["rps"].index(c) for c in ("px", "py", "pz")]
-                reference = tables["analytic"][:, index]
-            rows += checks.drift_rows(base, traj, fine, fine_table, reference, tiers)
+        reason = left_out(traj)
+        if reason is not None:
+            result.notes.append(f"{path}: drift_window left out: {reason}")
+            rows += [checks.left_out_row(traj.mechanism, traj.name, "drift_window", engine)
+                     for engine in ENGINES]
+        elif drift:
+            worst = {e: drift_part(path, perturbations, e) for e in ENGINES}
+            rows += drift_result_rows(traj.mechanism, traj.name, worst, tiers)
         result.seconds["checks"] = time.perf_counter() - start
         if plots_dir is not None:
             plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png")
@@ -97,9 +232,41 @@ def run_case(path, plots_dir=None, perturbations=None):
     except TripteronRpsError as exc:
         result.error = str(exc.located(file=path) if exc.file is None else exc)
     except Exception as exc:  # a bug, not bad input: report it as this case's error, run the rest
-        import traceback
-
-        where = traceback.extract_tb(exc.__traceback__)[-1]
-        result.error = (f"{path}: internal error {type(exc).__name__}: {exc} "
-                        f"({Path(where.filename).name}:{where.lineno})")
+        result.error = internal_error(path, exc)
     return result
+
+
+def internal_error(path, exc):
+    """The one-line message of an unexpected exception, with where it was raised."""
+    import traceback
+
+    where = traceback.extract_tb(exc.__traceback__)[-1]
+    return (f"{path}: internal error {type(exc).__name__}: {exc} "
+            f"({Path(where.filename).name}:{where.lineno})")
+
+
+def drift_task(path, perturbations, engine):
+    """`drift_part` for the process pool: (worst per window or None, seconds)."""
+    start = time.perf_counter()
+    worst = drift_part(path, perturbations, engine)
+    return worst, time.perf_counter() - start
+
+
+def worker_init(parent_pid):
+    """Initializer of the `--jobs` pool's workers: they die with the harness.
+
+    On Linux ``prctl(PR_SET_PDEATHSIG, SIGKILL)`` makes the kernel kill the worker when its
+    parent dies, even by SIGKILL; a parent gone before that call is caught by comparing the
+    parent's pid. SIGINT is ignored: the harness itself handles Ctrl-C and ends its workers.
+    """
+    import ctypes
+    import os
+    import signal
+    import sys
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        pr_set_pdeathsig = 1
+        ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:
+        os._exit(1)

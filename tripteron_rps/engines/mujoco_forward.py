@@ -19,6 +19,8 @@ leg axis on the slider / upper leg, the `act_*` convention of ARCHITECTURE.md se
 
 from __future__ import annotations
 
+import dataclasses
+
 import mujoco
 import numpy as np
 
@@ -169,7 +171,7 @@ def _stage_forces(act, k, n_sub):
     return u0 + s * c1 + s * s * c2
 
 
-def _simulate_mj_step(e, d, t, act, n_out, out):
+def _simulate_mj_step(e, d, t, act, n_out, out, restart):
     """`simulate`'s ``mujoco`` method: MuJoCo's own RK4 (`mj_step`, mjINT_RK4) per sub-step.
 
     Each stage's actuator force is set by a control callback (`mujoco.set_mjcb_control`,
@@ -210,6 +212,8 @@ def _simulate_mj_step(e, d, t, act, n_out, out):
                 mujoco.mj_step(m, d)
             mujoco.mj_kinematics(m, d)
             out[k + 1] = _position(e, d)
+            if k + 1 in restart:
+                restart[k + 1](d)
     finally:
         mujoco.set_mjcb_control(previous)
         m.opt.timestep, m.opt.integrator, m.opt.disableflags = saved[:3]
@@ -217,7 +221,25 @@ def _simulate_mj_step(e, d, t, act, n_out, out):
     return out
 
 
-def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco"):
+def _exact_states(e, params, fine, coarse):
+    """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
+
+    The engine closes every coarse sample up to the last one asked for, each from the previous
+    one (its own continuation: a Newton start half a second away can reach another assembly).
+
+    Returns:
+        (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
+    """
+    coarse = np.asarray(coarse, dtype=int)
+    cut = slice(0, 2 * int(coarse[-1]) + 1, 2)
+    some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
+                               qdd=fine.qdd[cut])
+    kin = e.closed_states(some, _gravity(params, fine))
+    return kin["q"][coarse].copy(), kin["qd"][coarse].copy()
+
+
+def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
+             restart_every=None):
     """RK4 simulation with MuJoCo's forward dynamics from the trajectory's exact initial state.
 
     The step h is twice the step of `fine` (a trajectory sampled at h / 2), so each RK4 stage
@@ -235,6 +257,10 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco")
         method: ``"mujoco"`` (`mj_forward`, soft constraints, equality time constant as in
             `SUBSTEP`; MuJoCo's RK4, `_simulate_mj_step`) or ``"kkt"`` (`kkt_acceleration`,
             Baumgarte rate `BAUMGARTE`, `_rk4_step`: second order in a free joint's rotation).
+        restart_every: Windowed replay (`rk4.restart_samples`): after every this many coarse
+            steps the simulation restarts from the engine's exact state with fresh MjData
+            (`mj_resetData`: no solver warm start carried over); None: one replay throughout.
+            The position at a restart sample is the end of the window before it.
 
     Returns:
         Simulated positions on the coarse grid (fine.t[::2], up to t_end), shape (N_out, 3):
@@ -243,19 +269,26 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco")
     e = _engine(params, variant)
     t, act, n_out = rk4.half_step_grid(fine.t, act, t_end)
     accel = _accelerator(e, method, BAUMGARTE)  # validates the method
-    kin = e.closed_states(fine.__class__.from_arrays(
-        fine.mechanism, t[:1], fine.q[:1], fine.qd[:1], fine.qdd[:1], gravity=fine.gravity),
-        _gravity(params, fine))
+    starts = rk4.restart_samples(n_out, restart_every)
+    exact_q, exact_v = _exact_states(e, params, fine, starts)
     m = e.m
     d = mujoco.MjData(m)
-    q, v = kin["q"][0].copy(), kin["qd"][0].copy()
+    q, v = exact_q[0].copy(), exact_v[0].copy()
     out = np.zeros((n_out, 3))
     d.qpos[:] = q
     mujoco.mj_kinematics(m, d)
     out[0] = _position(e, d)
+
+    def reset(j):
+        def to_exact(data):
+            mujoco.mj_resetData(m, data)
+            data.qpos[:], data.qvel[:] = exact_q[j], exact_v[j]
+        return to_exact
+
+    restart = {int(k): reset(j) for j, k in enumerate(starts) if k}
     if method == "mujoco":
         d.qvel[:] = v
-        return _simulate_mj_step(e, d, t, act, n_out, out)
+        return _simulate_mj_step(e, d, t, act, n_out, out, restart)
     for k in range(n_out - 1):
         h = t[2 * k + 2] - t[2 * k]
         n_sub = max(1, int(np.ceil(h / SUBSTEP - 1e-9)))
@@ -265,4 +298,7 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco")
         d.qpos[:] = q
         mujoco.mj_kinematics(m, d)
         out[k + 1] = _position(e, d)
+        if k + 1 in restart:
+            restart[k + 1](d)
+            q, v = d.qpos.copy(), d.qvel.copy()
     return out

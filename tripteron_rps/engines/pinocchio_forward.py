@@ -34,6 +34,8 @@ Pinocchio engine's own kinematics (`pinocchio.solve_detailed`), never from the a
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pinocchio as pin
 
@@ -163,12 +165,21 @@ def forward_detailed(params, traj, act, variant="modified"):
             "iterations": fwd.iterations, "actuated": fwd.actuated}
 
 
-def _initial_state(params, fine, variant):
-    """The engine's closed state (q (nq,), qd (nv,)) at the first sample of `fine`."""
-    first = fine.__class__.from_arrays(fine.mechanism, fine.t[:1], fine.q[:1], fine.qd[:1],
-                                       fine.qdd[:1], gravity=fine.gravity)
-    kin = pin_engine.solve_detailed(params, first, variant)
-    return kin.q[0].copy(), kin.v[0].copy()
+def _exact_states(params, fine, variant, coarse):
+    """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
+
+    The engine closes every coarse sample up to the last one asked for, each from the previous
+    one (its own continuation: a Newton start half a second away can reach another assembly).
+
+    Returns:
+        (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
+    """
+    coarse = np.asarray(coarse, dtype=int)
+    cut = slice(0, 2 * int(coarse[-1]) + 1, 2)
+    some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
+                               qdd=fine.qdd[cut])
+    kin = pin_engine.solve_detailed(params, some, variant)
+    return kin.q[coarse].copy(), kin.v[coarse].copy()
 
 
 def _rk4_step(fwd, q, v, h, u0, u_half, u1):
@@ -185,7 +196,8 @@ def _rk4_step(fwd, q, v, h, u0, u_half, u1):
                           u0, u_half, u1)
 
 
-def simulate(params, fine, act, t_end=None, variant="modified", omega=BAUMGARTE_OMEGA):
+def simulate(params, fine, act, t_end=None, variant="modified", omega=BAUMGARTE_OMEGA,
+             restart_every=None):
     """RK4 simulation with Pinocchio's constrained forward dynamics from the exact initial state.
 
     The step h is twice the step of `fine` (a trajectory sampled at h / 2), so each RK4 stage
@@ -212,16 +224,20 @@ def simulate(params, fine, act, t_end=None, variant="modified", omega=BAUMGARTE_
         variant: Tripteron ``"modified"`` or ``"original"``.
         omega: Baumgarte natural frequency [rad/s] (default `BAUMGARTE_OMEGA`; 0 switches the
             stabilisation off).
+        restart_every: Windowed replay (`rk4.restart_samples`): after every this many coarse
+            steps the state is reset to the engine's exact one (None: one replay throughout).
+            The position at a restart sample is the end of the window before it.
 
     Returns:
         Simulated positions on the coarse grid (fine.t[::2], up to t_end), shape (N_out, 3):
         the EE reference point r (Tripteron) or the platform centroid (3-RPS) [m].
     """
-    return simulate_detailed(params, fine, act, t_end, variant, omega)["position"]
+    return simulate_detailed(params, fine, act, t_end, variant, omega,
+                             restart_every)["position"]
 
 
 def simulate_detailed(params, fine, act, t_end=None, variant="modified",
-                      omega=BAUMGARTE_OMEGA):
+                      omega=BAUMGARTE_OMEGA, restart_every=None):
     """`simulate` with diagnostics.
 
     Returns:
@@ -232,7 +248,10 @@ def simulate_detailed(params, fine, act, t_end=None, variant="modified",
     params, variant = _effective(params, fine, variant)
     t, act, n_out = rk4.half_step_grid(fine.t, act, t_end)
     fwd = _Forward(params, variant, omega)
-    q, v = _initial_state(params, fine, variant)
+    starts = rk4.restart_samples(n_out, restart_every)
+    exact_q, exact_v = _exact_states(params, fine, variant, starts)
+    restart = dict(zip(starts.tolist(), range(starts.size), strict=True))
+    q, v = exact_q[0], exact_v[0]
     out = {"t": t[::2][:n_out].copy(), "position": np.zeros((n_out, 3)),
            "closure": np.zeros(n_out), "q": np.zeros((n_out, q.size)),
            "qd": np.zeros((n_out, v.size))}
@@ -242,5 +261,7 @@ def simulate_detailed(params, fine, act, t_end=None, variant="modified",
             q, v = _rk4_step(fwd, q, v, h, act[2 * k - 2], act[2 * k - 1], act[2 * k])
         out["position"][k], out["closure"][k] = fwd.observe(q)
         out["q"][k], out["qd"][k] = q, v
+        if k in restart:  # the next window starts from the exact state
+            q, v = exact_q[restart[k]], exact_v[restart[k]]
     out["iterations"] = fwd.iterations
     return out

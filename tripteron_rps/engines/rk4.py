@@ -12,6 +12,11 @@ that a configuration space with rotations (a free joint's quaternion) keeps four
 the stage rate is xi' = dexp^-1(xi) qd. With xi' = qd (no correction) the same stages are what
 `mujoco_forward._rk4_step` computes with ``mj_integratePos``: identical on hinges and slides,
 second order in a free joint's rotation.
+
+A windowed replay (`restart_samples`) restarts the simulation from the trajectory's exact
+state every few coarse steps: each window then measures the model over a fixed horizon,
+independent of the trajectory's length (the mechanisms are open-loop unstable under prescribed
+forces, so the drift of one replay over the whole trajectory grows exponentially with it).
 """
 
 from __future__ import annotations
@@ -43,6 +48,27 @@ def half_step_grid(t, act, t_end=None):
     if t_end is not None:
         n_out = int(np.sum(t[::2] <= t_end + T_END_SLACK))
     return t, act, n_out
+
+
+def restart_samples(n_out, every=None):
+    """Coarse samples where a windowed replay restarts from the exact state.
+
+    Args:
+        n_out: Number of coarse samples simulated.
+        every: Window length in coarse steps (None: one window over the whole grid).
+
+    Returns:
+        Sorted indices 0, every, 2 every, ... below n_out - 1 (always including 0), shape (W,):
+        window j runs from sample starts[j] to starts[j + 1] (the last one to n_out - 1).
+
+    Raises:
+        ValueError: `every` below 1.
+    """
+    if every is None:
+        return np.zeros(1, dtype=int)
+    if every < 1:
+        raise ValueError(f"a replay window needs at least one step, got {every}")
+    return np.arange(0, max(n_out - 1, 1), int(every))
 
 
 def rkmk4_step(rate, integrate, q, v, h, u0, u_half, u1):
