@@ -11,8 +11,8 @@ import pytest
 from validate.__main__ import main
 from validate.compare import compare_tables
 from validate.gates import load_tiers
-from validate.reportdir import MARKER
 from validate.report import read_results, render_readme, results_csv, results_frame
+from validate.reportdir import MARKER
 from validate.runner import perturbed
 
 ROOT = Path(__file__).resolve().parent.parent

@@ -18,6 +18,7 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import dataclass
 from pathlib import Path
 
 from tripteron_rps.errors import TripteronRpsError
@@ -121,14 +122,21 @@ def _end_pool(pool):
         proc.join(timeout=5)
 
 
+@dataclass(frozen=True)
+class PartError:
+    """A part that failed: its one-line message."""
+
+    message: str
+
+
 def _guarded(fn, args):
-    """Run one part; a bad input or a bug becomes ("error", message) (run_case reports its own)."""
+    """Run one part; a bad input or a bug becomes a `PartError` (run_case reports its own)."""
     try:
         return fn(*args)
     except TripteronRpsError as exc:
-        return ("error", str(exc.located(file=args[0]) if exc.file is None else exc))
+        return PartError(str(exc.located(file=args[0]) if exc.file is None else exc))
     except Exception as exc:
-        return ("error", internal_error(args[0], exc))
+        return PartError(internal_error(args[0], exc))
 
 
 def _merge(i, path, outputs):
@@ -142,8 +150,8 @@ def _merge(i, path, outputs):
     worst = {}
     for engine in ENGINES:
         value = outputs[(i, f"drift {engine}")]
-        if isinstance(value, tuple) and value and value[0] == "error":
-            result.error, result.rows = value[1], []
+        if isinstance(value, PartError):
+            result.error, result.rows = value.message, []
             return result
         worst[engine], result.seconds[f"drift {engine}"] = value
     if all(w is not None for w in worst.values()):
