@@ -21,6 +21,8 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 from tripteron_rps.errors import TripteronRpsError
 from tripteron_rps.output import Terminated, sigterm_raises
 
@@ -34,6 +36,7 @@ from .runner import (
     drift_task,
     internal_error,
     parse_perturbations,
+    replay_windows,
     run_case,
     worker_init,
 )
@@ -47,6 +50,7 @@ ROUNDOFF_TIERS = {"roundoff", "energy", "forward_exact"}
 # fraction: the simulations amplify round-off (the mechanisms are open-loop unstable under
 # prescribed forces), so a change in the last printed digit is not a change of the physics.
 FIGURE_RTOL = 1e-2
+CHUNK = 10  # replay windows per part of `--jobs` (5 s of trajectory)
 
 
 def _parser():
@@ -70,27 +74,35 @@ def _pool(jobs):
 
 
 def _tasks(paths, plots_dir, perturbations):
-    """Every part of every case: (case index, part name, function, args), longest first."""
-    tasks = []
+    """Every part of every case: (case index, part key, function, args), longest first.
+
+    A case's models and checks run as one part; its windowed replay as parts of at most
+    `CHUNK` windows per engine, so that a long trajectory spreads over every worker.
+    """
+    cases, replays = [], {"mujoco": [], "pinocchio": []}
     for i, p in enumerate(paths):
-        tasks.append((i, "drift mujoco", drift_task, (str(p), perturbations, "mujoco")))
-        tasks.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False)))
-        tasks.append((i, "drift pinocchio", drift_task, (str(p), perturbations, "pinocchio")))
-    return tasks
+        cases.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False)))
+        n = replay_windows(p)
+        for engine, tasks in replays.items():
+            for first in range(0, max(n, 1), CHUNK):
+                windows = (first, min(first + CHUNK, n)) if n else None
+                tasks.append((i, ("drift", engine, first), drift_task,
+                              (str(p), perturbations, engine, windows)))
+    return cases + replays["mujoco"] + replays["pinocchio"]
 
 
 def _run_all(paths, plots_dir, perturbations, jobs):
     """Run every part (`--jobs` processes); returns one merged CaseResult per path."""
     tasks = _tasks(paths, plots_dir, perturbations)
-    outputs = {}
-    done = [0] * len(paths)
+    outputs = collections.defaultdict(dict)
+    left = collections.Counter(t[0] for t in tasks)
 
     def finished(task, value):
         i = task[0]
-        outputs[(i, task[1])] = value
-        done[i] += 1
-        if done[i] == 3:
-            _progress(i, len(paths), _merge(i, paths[i], outputs))
+        outputs[i][task[1]] = value
+        left[i] -= 1
+        if not left[i]:
+            _progress(i, len(paths), _merge(paths[i], outputs[i]))
 
     if jobs > 1 and len(tasks) > 1:
         pool = _pool(min(jobs, len(tasks)))
@@ -105,7 +117,7 @@ def _run_all(paths, plots_dir, perturbations, jobs):
     else:
         for t in tasks:
             finished(t, _guarded(t[2], t[3]))
-    return [_merge(i, p, outputs) for i, p in enumerate(paths)]
+    return [_merge(p, outputs[i]) for i, p in enumerate(paths)]
 
 
 def _end_pool(pool):
@@ -139,9 +151,9 @@ def _guarded(fn, args):
         return PartError(internal_error(args[0], exc))
 
 
-def _merge(i, path, outputs):
+def _merge(path, outputs):
     """The case's CaseResult with its drift rows added (or the first error of its parts)."""
-    case = outputs[(i, "case")]
+    case = outputs["case"]
     result = CaseResult(path=case.path, mechanism=case.mechanism, trajectory=case.trajectory,
                         rows=list(case.rows), seconds=dict(case.seconds), error=case.error,
                         notes=list(case.notes))
@@ -149,14 +161,17 @@ def _merge(i, path, outputs):
         return result
     worst = {}
     for engine in ENGINES:
-        value = outputs[(i, f"drift {engine}")]
-        if isinstance(value, PartError):
-            result.error, result.rows = value.message, []
-            return result
-        worst[engine], result.seconds[f"drift {engine}"] = value
-    if all(w is not None for w in worst.values()):
-        result.rows += drift_result_rows(result.mechanism, result.trajectory, worst,
-                                         load_tiers())
+        parts = sorted(((k[2], v) for k, v in outputs.items()
+                        if k[0] == "drift" and k[1] == engine), key=lambda kv: kv[0])
+        for _, value in parts:
+            if isinstance(value, PartError):
+                result.error, result.rows = value.message, []
+                return result
+        if any(value[0] is None for _, value in parts):
+            return result  # the replay is left out: run_case gave its rows and note
+        worst[engine] = np.concatenate([value[0] for _, value in parts])
+        result.seconds[f"drift {engine}"] = sum(value[1] for _, value in parts)
+    result.rows += drift_result_rows(result.mechanism, result.trajectory, worst, load_tiers())
     return result
 
 

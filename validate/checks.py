@@ -32,6 +32,11 @@ ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
 #: an error by a bounded factor (gates.toml gives the measured figures), long enough that a 1 %
 #: mass error in the actuator forces drifts far above the gate.
 WINDOW = 0.5
+#: MuJoCo's RK4 sub-step in the replay [s] (the engine's default is 1e-4 s). The replay's
+#: figures are converged at this sub-step: measured worst windows at 1e-4 / 2.5e-4 / 5e-4 /
+#: 1e-3 s: eq. (71) 1.086e-6 m at all four, rps_smooth 1.671e-8 / 1.672e-8 / 1.683e-8 /
+#: 1.888e-8 m; 5e-4 s costs a fifth of 1e-4 s (the equality time constant is 2 ms at both).
+MUJOCO_SUBSTEP = 5e-4
 
 
 def actuated(params, traj, level):
@@ -97,22 +102,24 @@ def drift_rows(params, fine, act, reference, tiers, window=WINDOW):
             for engine in ("pinocchio", "mujoco")]
 
 
-def window_drift(engine, params, fine, act, reference, every):
+def window_drift(engine, params, fine, act, reference, every, windows=None):
     """Worst distance from the trajectory in each window of one engine's windowed replay [m].
 
     Args:
         engine: ``"pinocchio"`` or ``"mujoco"``.
         params: the engine's parameters.
-        fine: half-step grid, starting at a window's start.
+        fine: half-step grid of the whole trajectory.
         act: actuator forces on `fine` [N], shape (len(fine), 3).
-        reference: exact positions on fine.t[::2] [m], shape (N, 3).
+        reference: exact positions on the replayed span of fine.t[::2] [m], shape (N, 3).
         every: RK4 steps per window.
+        windows: (first, stop): windows first..stop-1 only (None: all).
 
     Returns:
         shape (W,), one figure per window.
     """
     module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
-    pos = module.simulate(params, fine, act, restart_every=every)
+    extra = {"substep": MUJOCO_SUBSTEP} if engine == "mujoco" else {}
+    pos = module.simulate(params, fine, act, restart_every=every, windows=windows, **extra)
     return window_worst(np.linalg.norm(pos - reference, axis=1), every)
 
 

@@ -157,12 +157,27 @@ def replay_grid(traj):
                                qdd=traj.qdd[:n])
 
 
-def drift_part(path, perturbations, engine):
+def replay_windows(path):
+    """Number of replay windows of a trajectory file (0: left out, or it cannot be read)."""
+    try:
+        traj = load_trajectory(path)
+    except TripteronRpsError:
+        return 0  # run_case reports the error
+    if left_out(traj) is not None:
+        return 0
+    n_out = len(traj) if traj.source.endswith(".toml") else (len(replay_grid(traj)) + 1) // 2
+    h = traj.t[1] - traj.t[0] if len(traj) > 1 else 1.0
+    every = max(1, int(round(checks.WINDOW / (h if traj.source.endswith(".toml") else 2 * h))))
+    return checks.rk4.restart_samples(n_out, every).size
+
+
+def drift_part(path, perturbations, engine, windows=None):
     """Worst drift of each window of one engine's windowed replay [m], shape (W,), or None.
 
     None when the replay is left out (`left_out` says why). The forces are the
     (perturbed) analytical model's on the half-step grid; the engine is
     simulated with the unperturbed parameters (so a wrong analytical model drifts).
+    `windows` = (first, stop) replays windows first..stop-1 only (None: all).
     """
     traj = load_trajectory(path)
     base = load_params(traj.mechanism)
@@ -170,14 +185,16 @@ def drift_part(path, perturbations, engine):
     if fine is None:
         return None
     analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
+    every = checks.window_steps(fine.t)
+    _, k0, k1 = checks.rk4.replay_span((len(fine) + 1) // 2, every, windows)
     table = solve_array(analytic, fine)
     act = table[:, checks.cols(traj.mechanism, checks.ACT[traj.mechanism])]
     if traj.mechanism == "tripteron":
-        reference = fine.q[::2]
+        reference = fine.q[2 * k0:2 * k1 + 1:2]
     else:
-        reference = table[::2, checks.cols("rps", ["px", "py", "pz"])]
+        reference = table[2 * k0:2 * k1 + 1:2, checks.cols("rps", ["px", "py", "pz"])]
     del table  # only the forces and the reference are kept
-    return checks.window_drift(engine, base, fine, act, reference, checks.window_steps(fine.t))
+    return checks.window_drift(engine, base, fine, act, reference, every, windows)
 
 
 def drift_result_rows(mechanism, trajectory, worst, tiers):
@@ -245,10 +262,10 @@ def internal_error(path, exc):
             f"({Path(where.filename).name}:{where.lineno})")
 
 
-def drift_task(path, perturbations, engine):
+def drift_task(path, perturbations, engine, windows=None):
     """`drift_part` for the process pool: (worst per window or None, seconds)."""
     start = time.perf_counter()
-    worst = drift_part(path, perturbations, engine)
+    worst = drift_part(path, perturbations, engine, windows)
     return worst, time.perf_counter() - start
 
 

@@ -171,7 +171,7 @@ def _stage_forces(act, k, n_sub):
     return u0 + s * c1 + s * s * c2
 
 
-def _simulate_mj_step(e, d, t, act, n_out, out, restart):
+def _simulate_mj_step(e, d, t, act, n_out, out, restart, substep=SUBSTEP):
     """`simulate`'s ``mujoco`` method: MuJoCo's own RK4 (`mj_step`, mjINT_RK4) per sub-step.
 
     Each stage's actuator force is set by a control callback (`mujoco.set_mjcb_control`,
@@ -201,7 +201,7 @@ def _simulate_mj_step(e, d, t, act, n_out, out, restart):
     try:
         for k in range(n_out - 1):
             h = t[2 * k + 2] - t[2 * k]
-            n_sub = max(1, int(np.ceil(h / SUBSTEP - 1e-9)))
+            n_sub = max(1, int(np.ceil(h / substep - 1e-9)))
             dt = h / n_sub
             m.opt.timestep = dt
             m.eq_solref[:] = [max(2.0 * dt, mjcf.SOLREF[0]), 1.0]  # module docstring
@@ -224,22 +224,23 @@ def _simulate_mj_step(e, d, t, act, n_out, out, restart):
 def _exact_states(e, params, fine, coarse):
     """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
 
-    The engine closes every coarse sample up to the last one asked for, each from the previous
-    one (its own continuation: a Newton start half a second away can reach another assembly).
+    The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
+    each from the previous one (its own continuation: a Newton start half a second away can
+    reach another assembly).
 
     Returns:
         (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
     """
-    coarse = np.asarray(coarse, dtype=int)
-    cut = slice(0, 2 * int(coarse[-1]) + 1, 2)
+    grid, where = rk4.continuation_samples(fine.t[::2], coarse)
+    cut = 2 * grid
     some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
                                qdd=fine.qdd[cut])
     kin = e.closed_states(some, _gravity(params, fine))
-    return kin["q"][coarse].copy(), kin["qd"][coarse].copy()
+    return kin["q"][where].copy(), kin["qd"][where].copy()
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
-             restart_every=None):
+             restart_every=None, windows=None, substep=SUBSTEP):
     """RK4 simulation with MuJoCo's forward dynamics from the trajectory's exact initial state.
 
     The step h is twice the step of `fine` (a trajectory sampled at h / 2), so each RK4 stage
@@ -261,6 +262,10 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
             steps the simulation restarts from the engine's exact state with fresh MjData
             (`mj_resetData`: no solver warm start carried over); None: one replay throughout.
             The position at a restart sample is the end of the window before it.
+        windows: (first, stop): only windows first..stop-1 (`rk4.replay_span`); the positions
+            then start at window `first`'s first sample.
+        substep: Largest RK4 sub-step [s] (default `SUBSTEP`); the equality time constant is
+            max(2 ms, 2 substep).
 
     Returns:
         Simulated positions on the coarse grid (fine.t[::2], up to t_end), shape (N_out, 3):
@@ -269,8 +274,9 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
     e = _engine(params, variant)
     t, act, n_out = rk4.half_step_grid(fine.t, act, t_end)
     accel = _accelerator(e, method, BAUMGARTE)  # validates the method
-    starts = rk4.restart_samples(n_out, restart_every)
+    starts, k0, k1 = rk4.replay_span(n_out, restart_every, windows)
     exact_q, exact_v = _exact_states(e, params, fine, starts)
+    t, act, n_out = t[2 * k0:2 * k1 + 1], act[2 * k0:2 * k1 + 1], k1 - k0 + 1
     m = e.m
     d = mujoco.MjData(m)
     q, v = exact_q[0].copy(), exact_v[0].copy()
@@ -285,13 +291,13 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
             data.qpos[:], data.qvel[:] = exact_q[j], exact_v[j]
         return to_exact
 
-    restart = {int(k): reset(j) for j, k in enumerate(starts) if k}
+    restart = {int(k) - k0: reset(j) for j, k in enumerate(starts) if k > k0}
     if method == "mujoco":
         d.qvel[:] = v
-        return _simulate_mj_step(e, d, t, act, n_out, out, restart)
+        return _simulate_mj_step(e, d, t, act, n_out, out, restart, substep)
     for k in range(n_out - 1):
         h = t[2 * k + 2] - t[2 * k]
-        n_sub = max(1, int(np.ceil(h / SUBSTEP - 1e-9)))
+        n_sub = max(1, int(np.ceil(h / substep - 1e-9)))
         dt = h / n_sub
         for f0, f_half, f1 in _stage_forces(act, k, n_sub):
             q, v = _rk4_step(accel, m, d, q, v, dt, f0, f_half, f1)

@@ -168,18 +168,19 @@ def forward_detailed(params, traj, act, variant="modified"):
 def _exact_states(params, fine, variant, coarse):
     """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
 
-    The engine closes every coarse sample up to the last one asked for, each from the previous
-    one (its own continuation: a Newton start half a second away can reach another assembly).
+    The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
+    each from the previous one (its own continuation: a Newton start half a second away can
+    reach another assembly).
 
     Returns:
         (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
     """
-    coarse = np.asarray(coarse, dtype=int)
-    cut = slice(0, 2 * int(coarse[-1]) + 1, 2)
+    grid, where = rk4.continuation_samples(fine.t[::2], coarse)
+    cut = 2 * grid
     some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
                                qdd=fine.qdd[cut])
     kin = pin_engine.solve_detailed(params, some, variant)
-    return kin.q[coarse].copy(), kin.v[coarse].copy()
+    return kin.q[where].copy(), kin.v[where].copy()
 
 
 def _rk4_step(fwd, q, v, h, u0, u_half, u1):
@@ -197,7 +198,7 @@ def _rk4_step(fwd, q, v, h, u0, u_half, u1):
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", omega=BAUMGARTE_OMEGA,
-             restart_every=None):
+             restart_every=None, windows=None):
     """RK4 simulation with Pinocchio's constrained forward dynamics from the exact initial state.
 
     The step h is twice the step of `fine` (a trajectory sampled at h / 2), so each RK4 stage
@@ -227,17 +228,19 @@ def simulate(params, fine, act, t_end=None, variant="modified", omega=BAUMGARTE_
         restart_every: Windowed replay (`rk4.restart_samples`): after every this many coarse
             steps the state is reset to the engine's exact one (None: one replay throughout).
             The position at a restart sample is the end of the window before it.
+        windows: (first, stop): only windows first..stop-1 (`rk4.replay_span`); the positions
+            then start at window `first`'s first sample.
 
     Returns:
         Simulated positions on the coarse grid (fine.t[::2], up to t_end), shape (N_out, 3):
         the EE reference point r (Tripteron) or the platform centroid (3-RPS) [m].
     """
     return simulate_detailed(params, fine, act, t_end, variant, omega,
-                             restart_every)["position"]
+                             restart_every, windows)["position"]
 
 
 def simulate_detailed(params, fine, act, t_end=None, variant="modified",
-                      omega=BAUMGARTE_OMEGA, restart_every=None):
+                      omega=BAUMGARTE_OMEGA, restart_every=None, windows=None):
     """`simulate` with diagnostics.
 
     Returns:
@@ -248,9 +251,10 @@ def simulate_detailed(params, fine, act, t_end=None, variant="modified",
     params, variant = _effective(params, fine, variant)
     t, act, n_out = rk4.half_step_grid(fine.t, act, t_end)
     fwd = _Forward(params, variant, omega)
-    starts = rk4.restart_samples(n_out, restart_every)
+    starts, k0, k1 = rk4.replay_span(n_out, restart_every, windows)
     exact_q, exact_v = _exact_states(params, fine, variant, starts)
-    restart = dict(zip(starts.tolist(), range(starts.size), strict=True))
+    restart = {int(k) - k0: j for j, k in enumerate(starts)}
+    t, act, n_out = t[2 * k0:2 * k1 + 1], act[2 * k0:2 * k1 + 1], k1 - k0 + 1
     q, v = exact_q[0], exact_v[0]
     out = {"t": t[::2][:n_out].copy(), "position": np.zeros((n_out, 3)),
            "closure": np.zeros(n_out), "q": np.zeros((n_out, q.size)),

@@ -24,6 +24,11 @@ from __future__ import annotations
 import numpy as np
 
 T_END_SLACK = 1e-12  # [s] a coarse sample at t_end within this counts as <= t_end
+#: Spacing of the engine's continuation to the restart states of a windowed replay [s]: each
+#: closed state is the Newton solution started from the previous one this far back (a few mm
+#: of motion on the catalogue), never from half a second away, where Newton can reach another
+#: assembly of the mechanism.
+CONTINUATION_STEP = 0.01
 
 
 def half_step_grid(t, act, t_end=None):
@@ -69,6 +74,46 @@ def restart_samples(n_out, every=None):
     if every < 1:
         raise ValueError(f"a replay window needs at least one step, got {every}")
     return np.arange(0, max(n_out - 1, 1), int(every))
+
+
+def replay_span(n_out, every=None, windows=None):
+    """The restart samples and the coarse span of windows `windows` of a windowed replay.
+
+    Args:
+        n_out: Number of coarse samples of the whole replay.
+        every: Window length in coarse steps (None: one window).
+        windows: (first, stop): replay windows first..stop-1 only (None: all), so that a long
+            replay can be shared among processes.
+
+    Returns:
+        (starts, k0, k1): the restart samples of those windows (W,) and the span k0..k1 of
+        coarse samples they cover (k0 = starts[0]).
+    """
+    starts = restart_samples(n_out, every)
+    first, stop = (0, starts.size) if windows is None else windows
+    if not 0 <= first < stop <= starts.size:
+        raise ValueError(f"windows {first}..{stop - 1} outside 0..{starts.size - 1}")
+    k1 = int(starts[stop]) if stop < starts.size else n_out - 1
+    return starts[first:stop], int(starts[first]), k1
+
+
+def continuation_samples(t_coarse, coarse):
+    """Coarse samples an engine closes, in order, to reach the restart samples `coarse`.
+
+    Args:
+        t_coarse: Coarse grid [s], shape (N,).
+        coarse: Sorted restart samples (indices into t_coarse), shape (W,).
+
+    Returns:
+        (grid, where): the samples to close one after the other, every `CONTINUATION_STEP`
+        from 0 and each restart sample, shape (G,); and the position of each restart sample
+        in `grid`, shape (W,).
+    """
+    coarse = np.asarray(coarse, dtype=int)
+    h = t_coarse[1] - t_coarse[0] if len(t_coarse) > 1 else 1.0
+    stride = max(1, int(round(CONTINUATION_STEP / h)))
+    grid = np.union1d(np.arange(0, coarse[-1] + 1, stride), coarse)
+    return grid, np.searchsorted(grid, coarse)
 
 
 def rkmk4_step(rate, integrate, q, v, h, u0, u_half, u1):
