@@ -80,6 +80,16 @@ def write_table(table, out, *, inputs=()):
         OSError: the folder cannot be created or written.
     """
     check_not_input(out, inputs)
+    _atomic(out, lambda f: table.to_csv(f, index=False, float_format="%.17g"))
+
+
+def write_text_atomic(out, text):
+    """Write a text file whole (the rules of `write_table`: link followed, umask, no leftover)."""
+    _atomic(out, lambda f: f.write(text))
+
+
+def _atomic(out, write):
+    """Call ``write(file)`` on a temporary sibling of `out` and rename it over `out`."""
     real = Path(os.path.realpath(out))
     if real.is_dir():
         raise InputError("is a folder; name a file", file=str(out))
@@ -88,7 +98,7 @@ def write_table(table, out, *, inputs=()):
     try:
         os.fchmod(fd, 0o666 & ~umask())
         with os.fdopen(fd, "w", newline="") as f:
-            table.to_csv(f, index=False, float_format="%.17g")
+            write(f)
         os.replace(tmp, real)
     except BaseException:
         Path(tmp).unlink(missing_ok=True)

@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import os
+import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -17,6 +19,9 @@ import time
 from pathlib import Path
 
 import tripteron_rps as tr
+from tripteron_rps.output import write_text_atomic
+
+from .reportdir import CARRY_OVER, MARKER, ReportsFolder
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -32,6 +37,10 @@ FLOORS = {
     ("rps", "mujoco", "modified"): 1e4,
 }
 VALIDATE_FLOOR = 30.0  # [s] wall time of `make validate` on the catalogue
+#: Long trajectories: eq. (71) of the catalogue run for these durations [s] -> wall floor [s]
+#: (None: not timed against a floor; the 10 s run must pass its gates).
+LONG = {10.0: None, 60.0: 120.0}
+LONG_HEADING = "## Long trajectories"
 
 
 BENCH_TRAJECTORIES = {"tripteron": "tripteron_paper_eq71.toml", "rps": "rps_smooth.toml"}
@@ -70,6 +79,53 @@ def time_validate():
         return time.perf_counter() - start, proc.returncode
 
 
+def long_trajectory(stop, folder):
+    """The catalogue's eq. (71) file with its stop time set to `stop` [s], written in `folder`."""
+    source = ROOT / "validate" / "trajectories" / BENCH_TRAJECTORIES["tripteron"]
+    text = re.sub(r"(?m)^stop = .*$", f"stop = {stop!r}", source.read_text())
+    path = Path(folder) / f"eq71_{stop:g}s.toml"
+    path.write_text(text)
+    return path
+
+
+def time_long(stop, jobs):
+    """`python -m validate` on eq. (71) run for `stop` seconds, in a scratch folder.
+
+    Returns:
+        (wall [s], CPU of the harness and its workers [s], largest resident set of one of its
+        processes [MB], exit status).
+    """
+    with tempfile.TemporaryDirectory() as tmp:
+        path = long_trajectory(stop, tmp)
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        start = time.perf_counter()
+        proc = subprocess.run([sys.executable, "-m", "validate", str(path), "--reports",
+                               str(Path(tmp) / "reports"), "--jobs", str(jobs)], cwd=ROOT,
+                              capture_output=True, text=True)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime + after.ru_stime) - (before.ru_utime + before.ru_stime)
+    return wall, cpu, after.ru_maxrss / 1024, proc.returncode
+
+
+def long_section(jobs):
+    """The long-trajectory section of bench.md (runs each of `LONG`)."""
+    lines = [LONG_HEADING, "", f"`python -m validate FILE --jobs {jobs}` on the catalogue's eq. "
+             "(71) with `stop` set to the duration (the windowed drift replay makes the gates "
+             "independent of it); CPU is the harness and its workers together, memory the "
+             "largest resident set of one process.", "",
+             "| duration | samples | wall | CPU | max RSS | exit | floor (wall) | |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for stop, floor in LONG.items():
+        wall, cpu, rss, status = time_long(stop, jobs)
+        mark = "" if floor is None else ("ok" if wall <= floor and status == 0 else "MISS")
+        lines.append(f"| {stop:g} s | {int(round(stop / 1e-3)) + 1} | {wall:.1f} s | {cpu:.1f} s "
+                     f"| {rss:.0f} MB | {status} | {'' if floor is None else f'{floor:.0f} s'} "
+                     f"| {mark} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def main(argv=None):
     """Run the benchmark; write reports/bench.md."""
     p = argparse.ArgumentParser(prog="python -m validate.bench", description=__doc__)
@@ -77,8 +133,19 @@ def main(argv=None):
     p.add_argument("--analytic-samples", type=int, default=100_000)
     p.add_argument("--engine-samples", type=int, default=1_000)
     p.add_argument("--no-validate", action="store_true", help="skip timing `make validate`")
+    p.add_argument("--no-long", action="store_true", help="skip the long trajectories")
+    p.add_argument("--long-only", action="store_true",
+                   help="only (re)measure the long trajectories: replace that section of --out")
+    p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
+                   help="--jobs of the long runs (default: the number of cores)")
     p.add_argument("--out", default=str(ROOT / "reports" / "bench.md"))
     args = p.parse_args(argv)
+    if args.long_only:
+        old = Path(args.out).read_text() if Path(args.out).is_file() else "# Benchmark\n"
+        head = old.split(LONG_HEADING)[0].rstrip("\n")
+        text = head + "\n\n" + "\n".join(long_section(args.jobs)) + "\n"
+        write_bench(args.out, text)
+        return 0
     rows, rates = [], {}
     for (mech, model, variant), floor in FLOORS.items():
         n = args.analytic_samples if model == "analytic" else args.engine_samples
@@ -105,10 +172,27 @@ def main(argv=None):
         mark = "ok" if wall <= VALIDATE_FLOOR else "MISS"
         lines += ["", f"`python -m validate` on the catalogue: {wall:.1f} s wall (exit {status}), "
                   f"floor {VALIDATE_FLOOR:.0f} s: {mark}"]
+    if not args.no_long:
+        lines += ["", *long_section(args.jobs)]
     text = "\n".join(lines) + "\n"
     print(text)
-    Path(args.out).write_text(text)
+    write_bench(args.out, text)
     return 0
+
+
+def write_bench(out, text):
+    """Write bench.md whole (a temporary sibling renamed over it), under the reports lock.
+
+    In a reports folder of the harness (its marker present) the folder's lock is held, so a
+    validate run swapping the folder cannot lose the file; elsewhere it is a plain file.
+    """
+    out = Path(out)
+    folder = ReportsFolder(out.parent)
+    if (out.parent / MARKER).is_file() and out.name in CARRY_OVER:
+        with folder.locked():
+            write_text_atomic(out, text)
+    else:
+        write_text_atomic(out, text)
 
 
 if __name__ == "__main__":

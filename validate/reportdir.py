@@ -133,12 +133,8 @@ class ReportsFolder:
                               "); move them out or name another folder, nothing was touched")
 
     @contextlib.contextmanager
-    def session(self):
-        """Lock, recover, check and stage: yields the staging folder to write the report into.
-
-        The staging folder is removed on leaving unless `commit` swapped it in.
-        """
-        self.check()
+    def locked(self):
+        """Hold the folder's lock (refused at once when another run holds it)."""
         try:
             self.parent.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
@@ -156,6 +152,18 @@ class ReportsFolder:
             except BlockingIOError:
                 raise self._error(f"another run is writing this reports folder (lock {lock} "
                                   "is held); try again when it has ended") from None
+            yield
+        finally:
+            os.close(fd)  # releases the lock
+
+    @contextlib.contextmanager
+    def session(self):
+        """Lock, recover, check and stage: yields the staging folder to write the report into.
+
+        The staging folder is removed on leaving unless `commit` swapped it in.
+        """
+        self.check()
+        with self.locked():
             self.recover()
             self.check()  # again, under the lock
             self.staging = self.parent / f"{self.prefix}new-{secrets.token_hex(4)}"
@@ -167,8 +175,6 @@ class ReportsFolder:
                 if self.staging is not None and self.staging.exists():
                     _remove(self.staging)
                 self.staging = None
-        finally:
-            os.close(fd)  # releases the lock
 
     def recover(self):
         """Repair an interrupted swap and remove this folder's leftovers (call under the lock)."""
