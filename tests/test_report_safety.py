@@ -18,6 +18,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -248,6 +249,13 @@ def _children(pid):
     return out
 
 
+def _gone(workers, seconds):
+    deadline = time.monotonic() + seconds
+    while any(map(_alive, workers)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not any(map(_alive, workers))
+
+
 def _alive(pid):
     try:
         state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
@@ -256,16 +264,63 @@ def _alive(pid):
     return state != "Z"
 
 
+def _start(trajs, reports):
+    """`python -m validate --jobs 2` in the background, once its two workers run."""
+    proc = subprocess.Popen([sys.executable, "-m", "validate", *map(str, trajs), "--reports",
+                             str(reports), "--jobs", "2"], env=ENV, cwd=reports.parent,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 60
+    while len(workers := _children(proc.pid)) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert len(workers) >= 2, "the pool did not start"
+    time.sleep(0.5)
+    return proc, workers
+
+
+def _gone(workers, seconds=10.0):
+    deadline = time.monotonic() + seconds
+    while any(map(_alive, workers)) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return not any(map(_alive, workers))
+
+
+def _trajectories(tmp_path):
+    out = []
+    for name in ("a", "b"):
+        out.append(tmp_path / f"{name}.toml")
+        out[-1].write_text(SHORT.replace("stop = 0.2", "stop = 2.0"))
+    return out
+
+
+def test_sigterm_ends_the_run_and_its_workers_cleanly(tmp_path, capsys):
+    """SIGTERM while `--jobs 2` cases run: one error line, exit 143, the workers ended and the
+    staging folder removed (the handler turns SIGTERM into an exception; finally-blocks run)."""
+    workers = []
+
+    def terminate_once_the_pool_runs():
+        deadline = time.monotonic() + 60
+        while len(_children(os.getpid())) < 2 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        workers.extend(_children(os.getpid()))
+        time.sleep(0.3)
+        os.kill(os.getpid(), signal.SIGTERM)
+
+    threading.Thread(target=terminate_once_the_pool_runs, daemon=True).start()
+    status = main([*map(str, _trajectories(tmp_path)), "--reports", str(tmp_path / "r"),
+                   "--jobs", "2"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert status == 143 and err[-1].startswith("error: interrupted"), err
+    assert len(workers) >= 2 and _gone(workers, 5.0), "workers outlived a terminated run"
+    assert _leftovers(tmp_path) == [".r.tripteron-rps.lock"] and not (tmp_path / "r").exists()
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="PR_SET_PDEATHSIG is Linux's")
 def test_workers_die_when_the_harness_is_killed(tmp_path):
-    """SIGKILL of `python -m validate --jobs 2`: its pool workers end within seconds
-    (PR_SET_PDEATHSIG), and the staging folder it left is reclaimed by the next run."""
-    trajs = []
-    for name in ("a", "b"):
-        trajs.append(tmp_path / f"{name}.toml")
-        trajs[-1].write_text(SHORT.replace("stop = 0.2", "stop = 2.0"))
-    proc = subprocess.Popen([sys.executable, "-m", "validate", *map(str, trajs), "--reports",
-                             str(tmp_path / "r"), "--jobs", "2"], env=ENV, cwd=tmp_path,
+    """SIGKILL of `python -m validate --jobs 2`: its pool workers end within seconds (the
+    kernel, PR_SET_PDEATHSIG), and the staging folder it left is reclaimed by the next run."""
+    reports = tmp_path / "r"
+    proc = subprocess.Popen([sys.executable, "-m", "validate", *map(str, _trajectories(tmp_path)),
+                             "--reports", str(reports), "--jobs", "2"], env=ENV, cwd=tmp_path,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
@@ -275,14 +330,11 @@ def test_workers_die_when_the_harness_is_killed(tmp_path):
         time.sleep(0.5)
         proc.kill()
         proc.wait()
-        deadline = time.monotonic() + 10
-        while any(map(_alive, workers)) and time.monotonic() < deadline:
-            time.sleep(0.1)
-        assert not any(map(_alive, workers)), "workers outlived the harness"
+        assert _gone(workers, 10.0), "workers outlived the killed harness"
     finally:
         proc.kill()
     assert any("-new-" in n for n in _leftovers(tmp_path))
-    with ReportsFolder(tmp_path / "r").session():
+    with ReportsFolder(reports).session():
         pass
     assert _leftovers(tmp_path) == [".r.tripteron-rps.lock"]
 
