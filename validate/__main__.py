@@ -34,6 +34,7 @@ from .runner import (
     CaseResult,
     drift_result_rows,
     drift_task,
+    forward_part,
     internal_error,
     parse_perturbations,
     replay_windows,
@@ -76,19 +77,23 @@ def _pool(jobs):
 def _tasks(paths, plots_dir, perturbations):
     """Every part of every case: (case index, part key, function, args), longest first.
 
-    A case's models and checks run as one part; its windowed replay as parts of at most
-    `CHUNK` windows per engine, so that a long trajectory spreads over every worker.
+    A case's models, comparison and energy check run as one part, each engine's forward check
+    as another, and its windowed replay as parts of at most `CHUNK` windows per engine, so
+    that a long trajectory spreads over every worker.
     """
-    cases, replays = [], {"mujoco": [], "pinocchio": []}
+    cases, forward, replays = [], [], {"mujoco": [], "pinocchio": []}
     for i, p in enumerate(paths):
-        cases.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False)))
+        cases.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False,
+                                             False)))
+        forward += [(i, ("forward", e), forward_part, (str(p), perturbations, e))
+                    for e in ENGINES]
         n = replay_windows(p)
         for engine, tasks in replays.items():
             for first in range(0, max(n, 1), CHUNK):
                 windows = (first, min(first + CHUNK, n)) if n else None
                 tasks.append((i, ("drift", engine, first), drift_task,
                               (str(p), perturbations, engine, windows)))
-    return cases + replays["mujoco"] + replays["pinocchio"]
+    return cases + replays["mujoco"] + forward + replays["pinocchio"]
 
 
 def _run_all(paths, plots_dir, perturbations, jobs):
@@ -159,6 +164,12 @@ def _merge(path, outputs):
                         notes=list(case.notes))
     if result.error:
         return result
+    for engine in ENGINES:
+        value = outputs[("forward", engine)]
+        if isinstance(value, PartError):
+            result.error, result.rows = value.message, []
+            return result
+        result.rows += value
     worst = {}
     for engine in ENGINES:
         parts = sorted(((k[2], v) for k, v in outputs.items()

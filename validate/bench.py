@@ -113,15 +113,19 @@ def long_section(jobs):
     lines = [LONG_HEADING, "", f"`python -m validate FILE --jobs {jobs}` on the catalogue's eq. "
              "(71) with `stop` set to the duration (the windowed drift replay makes the gates "
              "independent of it); CPU is the harness and its workers together, memory the "
-             "largest resident set of one process.", "",
-             "| duration | samples | wall | CPU | max RSS | exit | floor (wall) | |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+             "largest resident set of one process, load avg the machine's 1-minute load "
+             "average (the larger of before and after: other processes sharing the cores "
+             "stretch the wall time, not the CPU time).", "",
+             "| duration | samples | wall | CPU | max RSS | exit | load avg | floor (wall) | |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for stop, floor in LONG.items():
+        load = os.getloadavg()[0]
         wall, cpu, rss, status = time_long(stop, jobs)
+        load = max(load, os.getloadavg()[0])
         mark = "" if floor is None else ("ok" if wall <= floor and status == 0 else "MISS")
         lines.append(f"| {stop:g} s | {int(round(stop / 1e-3)) + 1} | {wall:.1f} s | {cpu:.1f} s "
-                     f"| {rss:.0f} MB | {status} | {'' if floor is None else f'{floor:.0f} s'} "
-                     f"| {mark} |")
+                     f"| {rss:.0f} MB | {status} | {load:.1f} | "
+                     f"{'' if floor is None else f'{floor:.0f} s'} | {mark} |")
         print(lines[-1], flush=True)
     return lines
 

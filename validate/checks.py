@@ -69,13 +69,13 @@ def energy_rows(params, traj, tables, tiers):
     return rows
 
 
-def forward_rows(params, traj, analytic_table, tiers):
+def forward_rows(params, traj, analytic_table, tiers, engines=("pinocchio", "mujoco")):
     """Actuated accelerations of each engine's forward dynamics under the analytical forces."""
     mech = traj.mechanism
     act = analytic_table[:, cols(mech, ACT[mech])]
     expected = actuated(params, traj, "qdd")
     rows = []
-    for engine in ("pinocchio", "mujoco"):
+    for engine in engines:
         module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
         acc = module.forward_accelerations(params, traj, act)
         rows.append(error_row(mech, traj.name, engine, "-", "forward_acc", acc - expected, tiers))

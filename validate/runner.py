@@ -203,7 +203,16 @@ def drift_result_rows(mechanism, trajectory, worst, tiers):
             for engine in ENGINES]
 
 
-def run_case(path, plots_dir=None, perturbations=None, drift=True):
+def forward_part(path, perturbations, engine):
+    """The ``forward_acc`` row of one engine (a part of its own for `--jobs`)."""
+    traj = load_trajectory(path)
+    base = load_params(traj.mechanism)
+    analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
+    table = solve_array(analytic, traj)
+    return checks.forward_rows(base, traj, table, load_tiers(), engines=(engine,))
+
+
+def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True):
     """Run every model and check on one trajectory file.
 
     Args:
@@ -212,6 +221,8 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True):
         perturbations: model name -> {dotted field: factor}, to show that a gate can fail
             (fields this mechanism does not have are skipped).
         drift: run the windowed replay here too (False: the caller runs `drift_part`).
+        forward: run the forward-dynamics checks here too (False: the caller runs
+            `forward_part`).
 
     Returns:
         CaseResult; `error` is the located message of a bad input (the case then has no rows);
@@ -233,7 +244,8 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True):
         rows = compare_tables(traj.mechanism, traj.name, tables, tiers)
         start = time.perf_counter()
         rows += checks.energy_rows(base, traj, tables, tiers)
-        rows += checks.forward_rows(base, traj, tables["analytic"], tiers)
+        if forward:
+            rows += checks.forward_rows(base, traj, tables["analytic"], tiers)
         reason = left_out(traj)
         if reason is not None:
             result.notes.append(f"{path}: drift_window left out: {reason}")
