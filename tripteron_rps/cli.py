@@ -9,35 +9,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import tempfile
-from pathlib import Path
 
 from .choices import MODELS, VARIANTS
 from .errors import TripteronRpsError, install_warning_lines, one_line
-
-FULL_PRECISION = 17  # significant digits of %.17g: every float64 reads back bit-identical
-
-
-def write_csv_atomic(table, out, precision=FULL_PRECISION):
-    """Write a table as CSV with `precision` significant digits (default: full).
-
-    `out` ``"-"`` writes to stdout; a file appears only once it is complete.
-    """
-    fmt = f"%.{precision}g"
-    if str(out) == "-":
-        table.to_csv(sys.stdout, index=False, float_format=fmt, lineterminator="\n")
-        sys.stdout.flush()
-        return
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w", newline="") as f:
-            table.to_csv(f, index=False, float_format=fmt)
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+from .output import FULL_PRECISION
 
 
 class _Parser(argparse.ArgumentParser):
@@ -141,8 +116,20 @@ def main(argv=None):
         from .check import check
 
         return check(args.mechanism, sys.stdout, sys.stderr)
+    from .output import sigterm_raises
+
+    with sigterm_raises():
+        return _run(args)
+
+
+def _run(args):
+    from .output import Terminated, check_not_input, write_table
+
     try:
-        write_csv_atomic(_solve(args), args.out, args.precision)
+        inputs = (args.trajectory, args.params)
+        if args.out != "-":
+            check_not_input(args.out, inputs)  # before the work, not after
+        write_table(_solve(args), args.out, inputs=inputs, precision=args.precision)
     except TripteronRpsError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -156,6 +143,10 @@ def main(argv=None):
         # a library's own error on input it cannot handle (numpy, scipy, sympy, the engines)
         print(f"error: {args.trajectory}: {one_line(exc)}", file=sys.stderr)
         return 2
+    except (KeyboardInterrupt, Terminated) as exc:
+        print(f"error: {args.out}: interrupted ({exc or 'SIGINT'}); nothing written",
+              file=sys.stderr)
+        return 130 if isinstance(exc, KeyboardInterrupt) else 143
     return 0
 
 
