@@ -1,6 +1,9 @@
 """`python -m validate [TRAJECTORY ...] [--reports DIR] [--check] [--jobs N]`.
 
-ARCHITECTURE.md section 6.
+Also `tripteron-rps validate` (the same harness). Your own models: `--model module:function`,
+`--table NAME=FILE.csv`, `--models a,b`, `--params`, `--keep-tables`, `--no-checks`
+(docs/validating-your-model.md; the columns: docs/columns.md). Paths are relative to the folder
+it is run in.
 
 Exit status: 0 every gate holds, 1 a gate fails (the failing rows are printed), 2 bad input
 (a trajectory that cannot be read, reached or solved; its error is printed, the other cases
@@ -10,6 +13,7 @@ still run, and nothing is moved into the reports folder).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import shutil
 import sys
@@ -18,6 +22,9 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
+from tripteron_rps.errors import TripteronRpsError
+
+from . import latex, options, progress
 from .gates import tier_of
 from .report import read_results, render_readme, results_frame, versions, write_reports
 from .runner import run_case
@@ -33,11 +40,16 @@ ROUNDOFF_TIERS = {"roundoff", "energy", "forward_exact"}
 FIGURE_RTOL = 1e-2
 
 
-def _parser():
-    p = argparse.ArgumentParser(prog="python -m validate", description=__doc__.splitlines()[0])
+def _parser(prog="python -m validate"):
+    p = argparse.ArgumentParser(prog=prog, description="Compare every model of each trajectory "
+                                "(analytical, Pinocchio, MuJoCo and your own) and gate them; "
+                                "exit 0 all gates hold, 1 a gate fails, 2 bad input. Columns, "
+                                "signs, frames, units: docs/columns.md.")
     p.add_argument("trajectories", nargs="*", help="trajectory files (default: all in "
                    "validate/trajectories/)")
-    p.add_argument("--reports", default=None, help="reports folder (default: reports/)")
+    p.add_argument("--reports", default=None, help="reports folder (default: reports/ in the "
+                   "current folder; in the repository root the committed reports, which only "
+                   "the catalogue writes)")
     p.add_argument("--check", action="store_true",
                    help="re-run and fail (exit 1) when the committed reports are stale")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
@@ -45,6 +57,7 @@ def _parser():
     p.add_argument("--perturb", action="append", default=[], metavar="MODEL:FIELD=FACTOR",
                    help="scale one parameter of one model, e.g. analytic:ee_mass=1.01 "
                    "(shows that a gate fails; repeatable)")
+    options.add_arguments(p)
     return p
 
 
@@ -60,31 +73,44 @@ def _perturbations(specs):
     return out
 
 
-def _run_all(paths, plots_dir, perturbations, jobs):
-    args = [(str(p), str(plots_dir), perturbations) for p in paths]
+def _run_all(paths, plots_dir, perturbations, jobs, opts=None):
+    opts = opts or options.RunOptions()
+    args = [(str(p), str(plots_dir), perturbations, opts) for p in paths]
     results = []
-    if jobs > 1 and len(paths) > 1:
-        with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
-            futures = [pool.submit(run_case, *a) for a in args]
-            for i, fut in enumerate(futures):
-                results.append(fut.result())
-                _progress(i, len(paths), results[-1])
-    else:
-        for i, a in enumerate(args):
-            results.append(run_case(*a))
-            _progress(i, len(paths), results[-1])
+    parallel = jobs > 1 and len(paths) > 1
+    # one bar over the cases; inside a case a bar over its models when cases run one at a time
+    bar = progress.bar(len(paths), "cases", progress.enabled() and len(paths) > 1)
+    opts = dataclasses.replace(opts, progress=progress.enabled() and not parallel)
+    args = [(*a[:3], opts) for a in args]
+    try:
+        if parallel:
+            with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
+                futures = [pool.submit(run_case, *a) for a in args]
+                for i, fut in enumerate(futures):
+                    results.append(fut.result())
+                    _progress(i, len(paths), results[-1], bar)
+        else:
+            for i, a in enumerate(args):
+                results.append(run_case(*a))
+                _progress(i, len(paths), results[-1], bar)
+    finally:
+        bar.close()
     return results
 
 
-def _progress(i, n, result):
+def _progress(i, n, result, bar=None):
     name = result.trajectory or Path(result.path).stem
+    write = bar.write if bar is not None else (lambda line: print(line, file=sys.stderr))
+    if bar is not None:
+        bar.step(name)
     if result.error:
-        print(f"[{i + 1}/{n}] {name}: ERROR", file=sys.stderr)
+        write(f"[{i + 1}/{n}] {name}: ERROR")
         return
     parts = ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items())
     total = sum(result.seconds.values())
-    print(f"[{i + 1}/{n}] {result.mechanism}/{name}: {parts} (total {total:.2f} s)",
-          file=sys.stderr)
+    write(f"[{i + 1}/{n}] {result.mechanism}/{name}: {parts} (total {total:.2f} s)")
+    for model, info in result.models.items():
+        write(f"  model {model} from {info['source']}: left out {info['left_out']}")
 
 
 def _summary(df):
@@ -133,26 +159,47 @@ def _stale(committed_dir, csv_text):
             reasons.append(f"{readme} is not what {path} renders to")
     else:
         reasons.append(f"{readme} or {env_path} is missing")
+    reasons += latex.stale(committed_dir, path.read_text())
     return reasons
 
 
-def main(argv=None):
+def _default_reports(args):
+    """``reports/`` where the harness runs; the committed reports for the catalogue and --check.
+
+    Returns None when the default would overwrite the committed reports with a run of one's own.
+    """
+    if args.reports:
+        return Path(args.reports)
+    here = Path.cwd() / "reports"
+    if args.check or not args.trajectories:
+        return REPORTS if args.check or here.resolve() == REPORTS.resolve() else here
+    return None if here.resolve() == REPORTS.resolve() else here
+
+
+def main(argv=None, prog="python -m validate"):
     """Run the harness; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = _parser(prog).parse_args(argv)
     perturbations = _perturbations(args.perturb)
     paths = [Path(p) for p in args.trajectories] or sorted(TRAJECTORIES.glob("*.toml")) + sorted(
         TRAJECTORIES.glob("*.csv"))
-    if args.trajectories and not args.reports and not args.check:
+    try:
+        opts = options.from_args(args, len(paths))
+    except TripteronRpsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    reports = _default_reports(args)
+    if reports is None:
         print("error: name a --reports DIR for your own trajectories (reports/ holds the "
               "committed report of the catalogue)", file=sys.stderr)
         return 2
-    reports = Path(args.reports) if args.reports else REPORTS
     start = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix=".validate-", dir=reports.parent if
                                      reports.parent.exists() else None) as tmp:
         staging = Path(tmp) / "reports"
         (staging / "plots").mkdir(parents=True)
-        results = _run_all(paths, staging / "plots", perturbations, max(1, args.jobs))
+        if args.keep_tables:
+            opts = dataclasses.replace(opts, data_dir=str(staging / "data"))
+        results = _run_all(paths, staging / "plots", perturbations, max(1, args.jobs), opts)
         errors = [r.error for r in results if r.error]
         rows = [row for r in results for row in r.rows]
         for e in errors:
@@ -161,7 +208,8 @@ def main(argv=None):
             print("error: no case ran", file=sys.stderr)
             return 2
         env = versions()
-        csv_text = write_reports(staging, rows, env)
+        models = {name: info for r in results for name, info in r.models.items()}
+        csv_text = write_reports(staging, rows, env, models)
         df = results_frame(rows)
         print(_summary(df))
         failed = df[~df.passed]

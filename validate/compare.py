@@ -71,3 +71,73 @@ def compare_tables(mechanism, trajectory, tables, tiers):
                 diff[flip, 3:] = qa[flip] + qb[flip]
             rows.append(error_row(mechanism, trajectory, a, b, quantity, diff, tiers))
     return rows
+
+
+def pairs_of(mechanism, names):
+    """Model pairs compared among `names` (built-in first, then the researcher's), in order.
+
+    The built-in pairs keep section 8's order; each further model is then paired with every
+    model before it, as (that model, earlier model).
+    """
+    builtin = [p for p in model_pairs(mechanism) if p[0] in names and p[1] in names]
+    known = {m for p in model_pairs(mechanism) for m in p}
+    pairs = list(builtin)
+    for i, b in enumerate(names):
+        if b in known:
+            continue
+        pairs += [(b, a) for a in names[:i]]
+    return pairs
+
+
+def relative_tolerance(a, b, factor=1e-10):
+    """Section-9 gate: factor x max(1, max |x| over the group in both tables)."""
+    scale = max(1.0, float(np.max(np.abs(a), initial=0.0)), float(np.max(np.abs(b), initial=0.0)))
+    return factor * scale
+
+
+def compare_partial(mechanism, trajectory, tables, provided, pairs, tiers, *, columns=None,
+                    groups=None, relative=None, indeterminate=frozenset()):
+    """Rows comparing model pairs on the columns both provide, quantity group by group.
+
+    Args:
+        mechanism: the mechanism's name.
+        trajectory: the trajectory's stem.
+        tables: model name -> array (N, len(columns)), NaN in columns a model left out.
+        provided: model name -> the columns it provides (None: all of them).
+        pairs: (model_a, model_b) in report order (`pairs_of`).
+        tiers: from `gates.load_tiers`.
+        columns: the output columns (default: the built-in mechanism's).
+        groups: quantity -> columns (default: `column_groups(mechanism)`).
+        relative: None for the built-in tiers, or the factor of the relative gate (section-9
+            mechanisms: `relative_tolerance`).
+        indeterminate: columns reported without a gate (redundant closures).
+
+    Returns:
+        list of row dicts (RESULT_COLUMNS); a group neither model of a pair provides gives no row.
+    """
+    columns = COLUMNS[mechanism] if columns is None else columns
+    groups = column_groups(mechanism) if groups is None else groups
+    index = {c: i for i, c in enumerate(columns)}
+    rows = []
+    for a, b in pairs:
+        have = set(columns) if provided is None else (
+            set(provided.get(a, columns)) & set(provided.get(b, columns)))
+        for quantity, cols in groups.items():
+            idx = [index[c] for c in cols if c in have]
+            if not idx:
+                continue
+            xa, xb = tables[a][:, idx], tables[b][:, idx]
+            diff = xa - xb
+            if quantity == "pose" and len(idx) == len(cols):
+                qa, qb = xa[:, 3:], xb[:, 3:]
+                flip = np.sum((qa + qb) ** 2, axis=1) < np.sum((qa - qb) ** 2, axis=1)
+                diff[flip, 3:] = qa[flip] + qb[flip]
+            row = error_row(mechanism, trajectory, a, b, quantity, diff, tiers)
+            if relative is not None:
+                gated = all(columns[i] not in indeterminate for i in idx)
+                tol = relative_tolerance(xa, xb, relative) if gated else None
+                row["tol"] = tol
+                row["passed"] = True if tol is None else bool(
+                    row["rmse"] <= tol and row["max_abs"] <= tol)
+            rows.append(row)
+    return rows

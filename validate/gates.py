@@ -56,6 +56,7 @@ def tier_of(model_a, model_b, quantity, mechanism="tripteron"):
             CHECK_TIERS)
         exact, soft = table[quantity]
         return soft if model_a.startswith("mujoco") else exact
-    if quantity.endswith("_moment") and ("original" in model_a or "original" in model_b):
+    if quantity.endswith("_moment") and (model_a.endswith("-original")
+                                         or model_b.endswith("-original")):
         return None
     return "roundoff"

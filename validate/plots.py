@@ -1,9 +1,12 @@
-"""Per-trajectory figures like the papers' (Tripteron Figs. 7-9, 3-RPS Fig. 4).
+"""Per-trajectory figures like the papers' (Tripteron Figs. 7-9, 3-RPS Fig. 4), PNG and PDF.
 
-Every model is overlaid.
+Every model is overlaid. Top row: the quantity of each model (lines: the reference model, the
+analytical one when it ran; markers: the others). Bottom row: |model - reference| on a log
+scale, so a round-off agreement is visible as ~1e-13. The legend sits outside the axes.
 
-Top row: the quantity of each model (lines: the analytical model; markers: the engines).
-Bottom row: |model - analytic| on a log scale, so a round-off agreement is visible as ~1e-13.
+Indeterminate quantities are not drawn: the over-constrained Tripteron's joint moments (three
+self-stress couples, minimum-norm in the engines) and, for a mechanism folder, the columns its
+engines mark indeterminate; the title says so.
 """
 
 from __future__ import annotations
@@ -32,9 +35,14 @@ PANELS = {
         ("actuator forces", "N", {k: [f"act_{k}"] for k in "123"}),
         ("|cut-joint force| (multipliers)", "N", {k: _vec("sp", k, "f") for k in "23"}),
         ("|base revolute force|", "N", {k: _vec("rl", k, "f") for k in "123"}),
+        ("platform centroid", "m", {c: [f"p{c}"] for c in "xyz"}),
+        ("platform orientation (quaternion)", "-", {e: [e] for e in ("e1", "e2", "e3")}),
     ],
 }
 MARKERS = {"pinocchio": "o", "mujoco": "x", "pinocchio-original": "s", "mujoco-original": "+"}
+OTHER_MARKERS = ("^", "v", "D", "*", "<", ">")
+PNG_META = {"Software": None}
+PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
 
 
 def _series(table, index, cols):
@@ -42,39 +50,131 @@ def _series(table, index, cols):
     return values[:, 0] if len(cols) == 1 else np.linalg.norm(values, axis=1)
 
 
-def plot_case(traj, tables, out):
-    """Write the figure of one trajectory to `out` (PNG, deterministic bytes)."""
+def _marker(name, others):
+    if name in MARKERS:
+        return MARKERS[name]
+    return OTHER_MARKERS[others.index(name) % len(OTHER_MARKERS)]
+
+
+def _reference(tables):
+    return "analytic" if "analytic" in tables else next(iter(tables))
+
+
+def _panel(top, bottom, t, tables, index, title, unit, members, skip=()):
+    """Draw one quantity: every model (top) and its distance from the reference (bottom)."""
+    ref_name = _reference(tables)
+    others = [n for n in tables if n not in MARKERS and n != ref_name]
+    every = max(1, len(t) // 40)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for c, (member, cols) in enumerate(members.items()):
+        color = colors[c % len(colors)]
+        ref = _series(tables[ref_name], index, cols)
+        if np.isnan(ref).all():
+            continue
+        top.plot(t, ref, color=color, lw=1.2, label=f"{member} ({ref_name}: line)")
+        for name, table in tables.items():
+            if name == ref_name or name in skip:
+                continue
+            y = _series(table, index, cols)
+            if np.isnan(y).all():
+                continue
+            top.plot(t[::every], y[::every], _marker(name, others), color=color, ms=3,
+                     mfc="none", label=name if c == 0 else None)
+            bottom.semilogy(t, np.maximum(np.abs(y - ref), 1e-17), lw=0.8, color=color,
+                            ls="-" if name.startswith("pinocchio") else "--")
+    top.set_title(title, fontsize=10)
+    top.set_ylabel(f"[{unit}]")
+    bottom.set_ylabel(f"|model - {ref_name}| [{unit}]")
+    bottom.set_xlabel("t [s]")
+    bottom.set_ylim(1e-17, None)
+    top.grid(alpha=0.3)
+    bottom.grid(alpha=0.3)
+
+
+def _save(fig, axes, out, title, pdf):
+    handles, labels = {}, {}
+    for ax in axes[0]:
+        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
+            if label not in labels:
+                handles[label], labels[label] = h, label
+    fig.suptitle(title, fontsize=11)
+    # the legend to the right of every axes, never over the data
+    fig.legend(list(handles.values()), list(labels), loc="center left",
+               bbox_to_anchor=(1.0, 0.5), fontsize=7, frameon=False)
+    fig.tight_layout()
+    fig.savefig(out, dpi=80, metadata=PNG_META, bbox_inches="tight")
+    if pdf:
+        fig.savefig(out.with_suffix(".pdf"), metadata=PDF_META, bbox_inches="tight")
+    plt.close(fig)
+
+
+def plot_case(traj, tables, out, pdf=True):
+    """Write the figure of one trajectory of a built-in mechanism to `out` (PNG) and its PDF.
+
+    Args:
+        traj: the trajectory.
+        tables: model name -> array (N, len(COLUMNS)) (NaN where a model left a column out).
+        out: the PNG path (`pathlib.Path`); the PDF gets the same name with ``.pdf``.
+        pdf: also write the PDF.
+    """
     mech = traj.mechanism
     index = {c: i for i, c in enumerate(COLUMNS[mech])}
     panels = PANELS[mech]
-    fig, axes = plt.subplots(2, len(panels), figsize=(5 * len(panels), 6.5), sharex=True,
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), sharex=True,
                              squeeze=False)
-    t = traj.t
-    every = max(1, len(t) // 40)
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    originals = [n for n in tables if n.endswith("-original")]
     for j, (title, unit, members) in enumerate(panels):
-        top, bottom = axes[0, j], axes[1, j]
-        for c, (member, cols) in enumerate(members.items()):
-            ref = _series(tables["analytic"], index, cols)
-            color = colors[c % len(colors)]
-            top.plot(t, ref, color=color, lw=1.2, label=f"{member} analytic")
-            for name, table in tables.items():
-                if name == "analytic":
-                    continue
-                y = _series(table, index, cols)
-                top.plot(t[::every], y[::every], MARKERS.get(name, "."), color=color, ms=3,
-                         mfc="none", label=f"{member} {name}" if c == 0 else None)
-                bottom.semilogy(t, np.maximum(np.abs(y - ref), 1e-17), lw=0.8, color=color,
-                                ls="-" if name.startswith("pinocchio") else "--")
-        top.set_title(title)
-        top.set_ylabel(unit)
-        bottom.set_ylabel(f"|model - analytic| [{unit}]")
-        bottom.set_xlabel("t [s]")
-        bottom.set_ylim(1e-17, None)
-        top.grid(alpha=0.3)
-        bottom.grid(alpha=0.3)
-    axes[0, 0].legend(fontsize=6, ncol=2)
-    fig.suptitle(f"{mech}: {traj.name} (bottom: solid pinocchio, dashed mujoco)")
-    fig.tight_layout()
-    fig.savefig(out, dpi=80, metadata={"Software": None})
-    plt.close(fig)
+        moments = unit == "N m"
+        _panel(axes[0, j], axes[1, j], traj.t, tables, index, title, unit, members,
+               skip=originals if moments else ())
+    note = (" (original variant's moments: indeterminate, not drawn)"
+            if originals and any(u == "N m" for _, u, _ in panels) else "")
+    _save(fig, axes, out, f"{mech}: {traj.name}; bottom: solid pinocchio, dashed others{note}",
+          pdf)
+
+
+def worst_joint(tables, joints, index):
+    """The tree joint whose wrench differs most between two models (max abs, any component)."""
+    names = list(tables)
+    best, worst = None, -1.0
+    for joint in joints:
+        idx = [index[f"{joint}_{c}"] for c in ("fx", "fy", "fz", "mx", "my", "mz")]
+        for i, a in enumerate(names):
+            for b in names[i + 1:]:
+                d = np.nanmax(np.abs(tables[a][:, idx] - tables[b][:, idx]), initial=0.0)
+                if d > worst:
+                    best, worst = joint, d
+    return best
+
+
+def plot_generic(mechanism, traj, tables, columns, groups, indeterminate, out, pdf=True):
+    """One figure per trajectory of a mechanism folder: its actuators and its worst joint.
+
+    Args:
+        mechanism: the mechanism's name.
+        traj: the trajectory.
+        tables: model name -> array (N, len(columns)).
+        columns: the mechanism's output columns.
+        groups: quantity -> columns (`generic.groups`).
+        indeterminate: columns not drawn (redundant closures).
+        out: the PNG path; the PDF beside it.
+        pdf: also write the PDF.
+    """
+    index = {c: i for i, c in enumerate(columns)}
+    acts = {c.removeprefix("act_"): [c] for c in groups.get("act", [])}
+    joints = list(dict.fromkeys(c.rsplit("_", 1)[0] for c in
+                                groups.get("joint_force", []) + groups.get("joint_moment", [])
+                                if c not in indeterminate))
+    panels = [("actuators", "N or N m", acts)]
+    joint = worst_joint(tables, joints, index) if joints else None
+    if joint is not None:
+        panels += [(f"|{joint} force| (worst joint)", "N", {joint: [f"{joint}_f{c}" for c in
+                                                                   "xyz"]}),
+                   (f"|{joint} moment| (worst joint)", "N m", {joint: [f"{joint}_m{c}" for c in
+                                                                      "xyz"]})]
+    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), sharex=True,
+                             squeeze=False)
+    for j, (title, unit, members) in enumerate(panels):
+        _panel(axes[0, j], axes[1, j], traj.t, tables, index, title, unit, members)
+    note = " (indeterminate columns not drawn)" if indeterminate else ""
+    _save(fig, axes, out, f"{mechanism}: {traj.name}{note}", pdf)

@@ -17,16 +17,49 @@ from .gates import CHECK_TIERS, load_tiers
 QUANTITY_UNITS = {"energy": "W", "forward_acc": "m/s^2", "drift_1s": "m", "drift_end": "m",
                   "pose": "m, -", "act": "N"}
 MOMENT_UNIT = "N m"
+GENERIC_UNITS = {"act": "N, N m", "lock": "N, N m"}  # prismatic N, revolute N m
+BUILTIN_MECHANISMS = ("tripteron", "rps")
+# quantity -> what its columns are (the reports' units table; docs/columns.md says it all)
+MEANINGS = {
+    "act": "actuator forces `act_*` (along the rail / leg / joint axis; N m for a revolute)",
+    "pose": "3-RPS platform pose: centroid `px, py, pz` [m], unit quaternion `e0..e3` [-]",
+    "joint_force": "forces `<joint>_f{x,y,z}` of every tree joint (world frame)",
+    "joint_moment": "moments `<joint>_m{x,y,z}` about each joint origin (world frame)",
+    "loop_force": "forces `loop<k>_f{x,y,z}` of each closure (world frame)",
+    "loop_moment": "moments `loop<k>_m{x,y,z}` about C_B's origin (world frame)",
+    "lock": "reactions `lock_<joint>` of the locked joints",
+    "pu_force@tripteron": "`pu_{x,y,z}_f*`: slider on upper link at the slider revolute",
+    "ul_force@tripteron": "`ul_{x,y,z}_f*`: upper on lower link at the elbow",
+    "le_force@tripteron": "`le_{x,y,z}_f*`: lower link on end-effector at its joint",
+    "rl_force@rps": "`rl_{1,2,3}_f*`: base on lower leg at the revolute centre A_k",
+    "pu_force@rps": "`pu_{1,2,3}_f*`: lower on upper leg across the prismatic joint",
+    "sp_force@rps": "`sp_{1,2,3}_f*`: upper leg on platform at the ball centre B_k",
+    "energy": "power balance sum(act * actuated rate) - d/dt(T + V)",
+    "forward_acc": "actuated accelerations of the forward dynamics under the analytical forces",
+    "drift_1s": "RK4 simulation's position drift after 1 s",
+    "drift_end": "RK4 simulation's position drift at the end",
+}
 
 
 def versions():
     """Versions printed in the report header."""
     import importlib.metadata as md
 
-    out = {"tripteron-rps": md.version("tripteron-rps"), "python": platform.python_version()}
+    try:
+        own = md.version("tripteron-rps")
+    except md.PackageNotFoundError:  # run from a checkout (PYTHONPATH), not installed
+        from tripteron_rps import __version__ as own
+    out = {"tripteron-rps": own, "python": platform.python_version()}
     for name in ("numpy", "mujoco", "pin"):
         out[name] = md.version(name)
     return out
+
+
+def unit_of(quantity, mechanism="tripteron"):
+    """Unit of a quantity group's figures (``N``, ``N m``, ``W``, ...)."""
+    if mechanism not in BUILTIN_MECHANISMS and quantity in GENERIC_UNITS:
+        return GENERIC_UNITS[quantity]
+    return _unit(quantity)
 
 
 def _fmt(x):
@@ -35,21 +68,33 @@ def _fmt(x):
 
 def results_frame(rows):
     """Rows sorted as section 8 says: mechanism, trajectory, pair order, quantity order."""
+    from .generic import QUANTITIES
+    from .models import BUILTIN
+
     df = pd.DataFrame(rows, columns=RESULT_COLUMNS)
-    mech_order = {"tripteron": 0, "rps": 1}
+    # further pairs (the researcher's models) and models keep the order they first appear in
+    extra_pairs = list(dict.fromkeys((r.model_a, r.model_b) for r in df.itertuples()))
+    extra_models = list(dict.fromkeys(df.model_a))
+
     def pair_rank(r):
         pairs = model_pairs(r.mechanism)
         key = (r.model_a, r.model_b)
-        return pairs.index(key) if key in pairs else len(pairs) + 1
+        return pairs.index(key) if key in pairs else len(pairs) + 1 + extra_pairs.index(key)
+
+    def model_rank(name):
+        return BUILTIN.index(name) if name in BUILTIN else len(BUILTIN) + extra_models.index(name)
+
     checks = list(CHECK_TIERS)
-    df["_m"] = df.mechanism.map(mech_order)
+    df["_m"] = [BUILTIN_MECHANISMS.index(m) if m in BUILTIN_MECHANISMS else 2
+                for m in df.mechanism]
     df["_p"] = [pair_rank(r) for r in df.itertuples()]
-    df["_c"] = [0 if r.model_b != "-" else 1 + ["analytic", "pinocchio", "mujoco",
-                "pinocchio-original", "mujoco-original"].index(r.model_a) for r in df.itertuples()]
+    df["_c"] = [0 if r.model_b != "-" else 1 + model_rank(r.model_a) for r in df.itertuples()]
     order = {m: {q: i for i, q in enumerate([*column_groups(m), *checks])}
-             for m in ("tripteron", "rps")}
-    df["_q"] = [order[r.mechanism][r.quantity] for r in df.itertuples()]
-    df = df.sort_values(["_m", "trajectory", "_c", "_p", "_q"], kind="stable")
+             for m in BUILTIN_MECHANISMS}
+    generic = {q: i for i, q in enumerate([*QUANTITIES, *checks])}
+    df["_q"] = [order.get(r.mechanism, generic).get(r.quantity, len(generic))
+                for r in df.itertuples()]
+    df = df.sort_values(["_m", "mechanism", "trajectory", "_c", "_p", "_q"], kind="stable")
     return df[RESULT_COLUMNS].reset_index(drop=True)
 
 
@@ -74,8 +119,11 @@ def _unit(quantity):
     return MOMENT_UNIT if quantity.endswith("_moment") else "N"
 
 
-def render_readme(results_text, env, seconds=None):
-    """Markdown report from the results CSV text and the versions (`env`)."""
+def render_readme(results_text, env, seconds=None, models=None):
+    """Markdown report from the results CSV text, versions (`env`) and the researcher's models.
+
+    `models`: name -> {source, left_out} (``models.json``), or None.
+    """
     df = read_results(results_text)
     tiers = load_tiers()
     lines = ["# Validation report", "",
@@ -91,16 +139,50 @@ def render_readme(results_text, env, seconds=None):
         lines.append(f"| {t.name} | {t.rmse:.1e} | {t.max_abs:.1e} | {t.unit} |")
     verdict = "all gates pass" if df.passed.all() else f"{(~df.passed).sum()} rows FAIL"
     lines += ["", f"**Verdict: {verdict}** ({len(df)} rows).", ""]
-    for mech, title in (("tripteron", "Tripteron (3-PRRR)"), ("rps", "3-RPS")):
+    lines += _units_table(df) + _models_section(models)
+    titles = {"tripteron": "Tripteron (3-PRRR)", "rps": "3-RPS"}
+    for mech in dict.fromkeys(df.mechanism):
         sub = df[df.mechanism == mech]
-        if sub.empty:
-            continue
-        lines += [f"## {title}", ""] + _pair_table(mech, sub) + [""] + _check_table(mech, sub)
-        lines += ["", "Figures (every model overlaid; bottom row |model - analytic|, log scale):",
+        lines += [f"## {titles.get(mech, mech)}", ""] + _pair_table(mech, sub) + [""]
+        if (sub.model_b == "-").any():
+            lines += _check_table(mech, sub) + [""]
+        lines += [f"LaTeX (booktabs, siunitx): [`tables/{mech}.tex`](tables/{mech}.tex).", "",
+                  "Figures (every model overlaid; bottom row |model - reference|, log scale):",
                   ""]
-        lines += [f"- [`{t}`](plots/{t}.png)" for t in dict.fromkeys(sub.trajectory)] + [""]
+        lines += [f"- `{t}`: [PNG](plots/{t}.png), [PDF](plots/{t}.pdf)"
+                  for t in dict.fromkeys(sub.trajectory)] + [""]
     lines += _notes()
     return "\n".join(lines).rstrip() + "\n"
+
+
+def _units_table(df):
+    """The unit of every quantity group of the report (the CSV's figures carry none)."""
+    lines = ["## Units", "",
+             "Every figure is in the unit of its quantity group (SI; the columns, signs and "
+             "frames: `docs/columns.md` of tripteron-rps).", "",
+             "| quantity | unit | columns |", "| --- | --- | --- |"]
+    for mech_q in dict.fromkeys(zip(df.mechanism, df.quantity, strict=True)):
+        mech, q = mech_q
+        # a built-in joint's moments are about the same point as its forces: one text for both
+        joint = f"{q.rsplit('_', 1)[0]}_force@{mech}"
+        meaning = MEANINGS.get(q) or MEANINGS.get(joint, "")
+        if q.endswith("_moment") and joint in MEANINGS:
+            meaning = meaning.replace("_f*", "_m*").replace(": ", " moments: ", 1)
+        line = f"| {q} | {unit_of(q, mech)} | {meaning} |"
+        if line not in lines:
+            lines.append(line)
+    return lines + [""]
+
+
+def _models_section(models):
+    """The researcher's models: where each comes from and the columns it left out."""
+    if not models:
+        return []
+    lines = ["## Your models", "", "Compared on the columns they provide; left out columns are "
+             "not compared.", "", "| model | from | left out |", "| --- | --- | --- |"]
+    lines += [f"| {name} | {info['source']} | {info['left_out']} |"
+              for name, info in models.items()]
+    return lines + [""]
 
 
 def _cell(r):
@@ -112,7 +194,7 @@ def _pair_table(mech, sub):
     """One table per mechanism: rows trajectory x model pair, columns the quantity groups."""
     pairs = sub[sub.model_b != "-"]
     quantities = list(dict.fromkeys(pairs.quantity))
-    units = ", ".join(f"{q} [{_unit(q)}]" for q in quantities)
+    units = ", ".join(f"{q} [{unit_of(q, mech)}]" for q in quantities)
     lines = [f"Model agreement, {mech}: RMSE / max abs error per quantity group, every model "
              "pair (like the Tripteron paper's Table 2, which has one figure: 0.147 N).",
              "", f"Units: {units}. Gate: RMSE <= tol and max abs <= the tier's max "
@@ -164,10 +246,18 @@ def _notes():
             ""]
 
 
-def write_reports(folder, rows, env):
-    """Write results.csv, versions.json and README.md into `folder` (the cases write plots)."""
+def write_reports(folder, rows, env, models=None):
+    """Write results.csv, versions.json, README.md, tables/<mechanism>.tex into `folder`.
+
+    The cases write the plots; models.json is written when the researcher's models ran.
+    """
+    from . import latex
+
     text = results_csv(results_frame(rows))
     (folder / "results.csv").write_text(text)
     (folder / "versions.json").write_text(json.dumps(env, indent=1) + "\n")
-    (folder / "README.md").write_text(render_readme(text, env))
+    if models:
+        (folder / "models.json").write_text(json.dumps(models, indent=1) + "\n")
+    (folder / "README.md").write_text(render_readme(text, env, models=models))
+    latex.write(folder, text)
     return text

@@ -9,12 +9,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tripteron_rps import TripteronRpsError, load_params, load_trajectory, solve_array
+from tripteron_rps import TripteronRpsError, load_trajectory, solve_array
 from tripteron_rps.columns import COLUMNS
 
-from . import checks, plots
-from .compare import compare_tables, models_of
+from . import checks, plots, progress
+from .compare import compare_partial, pairs_of
 from .gates import load_tiers
+from .models import BUILTIN
+from .options import RunOptions
+from .tables import case_tables, keep, parameters
 
 
 @dataclass
@@ -27,6 +30,7 @@ class CaseResult:
     rows: list = field(default_factory=list)
     seconds: dict = field(default_factory=dict)
     error: str | None = None
+    models: dict = field(default_factory=dict)  # the researcher's: name -> {source, left_out}
 
 
 def perturbed(params, perturbations):
@@ -52,31 +56,39 @@ def _fine(traj):
     return load_trajectory(traj.source, refine=2)
 
 
-def run_case(path, plots_dir=None, perturbations=None):
+def run_case(path, plots_dir=None, perturbations=None, options=None):
     """Run every model and check on one trajectory file.
 
     Args:
         path: trajectory file.
-        plots_dir: where to write ``<trajectory>.png`` (None: no plot).
+        plots_dir: where to write ``<trajectory>.png`` and ``.pdf`` (None: no plot).
         perturbations: model name -> {dotted field: factor}, to show that a gate can fail.
+        options: `RunOptions` (models picked, the researcher's models, ``--params``, checks,
+            kept tables); default: every built-in model and every check.
 
     Returns:
         CaseResult; `error` is the located message of a bad input (the case then has no rows).
     """
     result = CaseResult(path=str(path))
     perturbations = perturbations or {}
+    options = options or RunOptions()
+    bar = progress.bar(0, Path(path).stem, False)
     try:
+        from .generic import is_generic, run_generic
+
+        if is_generic(path):
+            return run_generic(path, result, plots_dir, options)
         traj = load_trajectory(path)
         result.mechanism, result.trajectory = traj.mechanism, traj.name
-        base = load_params(traj.mechanism)
+        base = parameters(traj, options)
         tiers = load_tiers()
-        tables = {}
-        for name, model, variant in models_of(traj.mechanism):
-            params = perturbed(base, perturbations.get(name, {}))
-            start = time.perf_counter()
-            tables[name] = solve_array(params, traj, model=model, variant=variant)
-            result.seconds[name] = time.perf_counter() - start
-        rows = compare_tables(traj.mechanism, traj.name, tables, tiers)
+        bar = progress.bar(len(BUILTIN) + len(options.user) + 2, traj.name, options.progress)
+        tables, provided, result.models = case_tables(traj, base, perturbations, options,
+                                                      result.seconds, bar.step)
+        rows = compare_partial(traj.mechanism, traj.name, tables, provided,
+                               pairs_of(traj.mechanism, list(tables)), tiers)
+        if not options.checks or "analytic" not in tables:
+            return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
         start = time.perf_counter()
         rows += checks.energy_rows(base, traj, tables, tiers)
         analytic = perturbed(base, perturbations.get("analytic", {}))
@@ -91,9 +103,8 @@ def run_case(path, plots_dir=None, perturbations=None):
                 reference = tables["analytic"][:, index]
             rows += checks.drift_rows(base, traj, fine, fine_table, reference, tiers)
         result.seconds["checks"] = time.perf_counter() - start
-        if plots_dir is not None:
-            plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png")
-        result.rows = rows
+        bar.step("checks")
+        return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
     except TripteronRpsError as exc:
         result.error = str(exc.located(file=path) if exc.file is None else exc)
     except Exception as exc:  # a bug, not bad input: report it as this case's error, run the rest
@@ -102,4 +113,17 @@ def run_case(path, plots_dir=None, perturbations=None):
         where = traceback.extract_tb(exc.__traceback__)[-1]
         result.error = (f"{path}: internal error {type(exc).__name__}: {exc} "
                         f"({Path(where.filename).name}:{where.lineno})")
+    finally:
+        bar.close()
+    return result
+
+
+def _finish(result, traj, tables, provided, rows, plots_dir, options, bar):
+    """Plots and kept tables of a case whose rows are complete."""
+    if plots_dir is not None:
+        plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png", pdf=options.pdf)
+    bar.step("plots")
+    if options.data_dir is not None:
+        keep(tables, provided, COLUMNS[traj.mechanism], Path(options.data_dir) / traj.name)
+    result.rows = rows
     return result
