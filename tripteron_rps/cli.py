@@ -35,7 +35,7 @@ def _parser():
     p = sub.add_parser("solve", help="inverse dynamics of one trajectory with one model")
     p.add_argument("mechanism", choices=("tripteron", "rps"))
     p.add_argument("trajectory", help="trajectory file (.toml expressions or .csv samples)")
-    p.add_argument("--out", required=True, help="output CSV (ARCHITECTURE.md section 5 columns)")
+    p.add_argument("--out", required=True, help="output CSV (the columns: docs/columns.md)")
     p.add_argument("--model", choices=MODELS, default="analytic")
     p.add_argument("--variant", choices=VARIANTS, default="modified")
     p.add_argument("--params", default=None,
@@ -43,6 +43,9 @@ def _parser():
     p.add_argument("--report", action="store_true",
                    help="engines: print the closed-loop least-squares report (rank and condition "
                    "number of [S J_c^T], closure residual) on stderr")
+    sub.add_parser("validate", add_help=False,
+                   help="compare models (yours too: --model, --table) and gate them; the same "
+                   "harness as `python -m validate` (tripteron-rps validate --help)")
     return parser
 
 
@@ -65,7 +68,14 @@ def _warning_line(message, category, filename, lineno, file=None, line=None):
 
 
 def main(argv=None):
-    """Run the command line; returns the exit status (0 ok, 2 bad input)."""
+    """Run the command line; returns the exit status (0 ok, 1 a gate fails, 2 bad input)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["validate"]:
+        # the harness (the `validate` package installed beside this one); imported only here:
+        # the library never imports it
+        from validate.__main__ import main as validate_main
+
+        return validate_main(argv[1:], prog="tripteron-rps validate")
     args = _parser().parse_args(argv)
     warnings.showwarning = _warning_line
     try:

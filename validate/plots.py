@@ -42,6 +42,7 @@ PANELS = {
 MARKERS = {"pinocchio": "o", "mujoco": "x", "pinocchio-original": "s", "mujoco-original": "+"}
 OTHER_MARKERS = ("^", "v", "D", "*", "<", ">")
 PNG_META = {"Software": None}
+LEGEND_WIDTH = 1.9  # in: the figure's right margin, holding the legend
 PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
 
 
@@ -65,13 +66,14 @@ def _panel(top, bottom, t, tables, index, title, unit, members, skip=()):
     ref_name = _reference(tables)
     others = [n for n in tables if n not in MARKERS and n != ref_name]
     every = max(1, len(t) // 40)
+    bottom.set_yscale("log")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for c, (member, cols) in enumerate(members.items()):
         color = colors[c % len(colors)]
         ref = _series(tables[ref_name], index, cols)
         if np.isnan(ref).all():
             continue
-        top.plot(t, ref, color=color, lw=1.2, label=f"{member} ({ref_name}: line)")
+        top.plot(t, ref, color=color, lw=1.2, label=member)
         for name, table in tables.items():
             if name == ref_name or name in skip:
                 continue
@@ -79,10 +81,13 @@ def _panel(top, bottom, t, tables, index, title, unit, members, skip=()):
             if np.isnan(y).all():
                 continue
             top.plot(t[::every], y[::every], _marker(name, others), color=color, ms=3,
-                     mfc="none", label=name if c == 0 else None)
-            bottom.semilogy(t, np.maximum(np.abs(y - ref), 1e-17), lw=0.8, color=color,
+                     mfc="none")
+            bottom.plot(t, np.maximum(np.abs(y - ref), 1e-17), lw=0.8, color=color,
                             ls="-" if name.startswith("pinocchio") else "--")
-    top.set_title(title, fontsize=10)
+    # the members' colours above the axes, the models' markers in the figure's margin
+    top.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=max(1, len(members)),
+               fontsize=7, frameon=False, handlelength=1.5, borderaxespad=0.1)
+    top.set_title(title, fontsize=10, pad=16)
     top.set_ylabel(f"[{unit}]")
     bottom.set_ylabel(f"|model - {ref_name}| [{unit}]")
     bottom.set_xlabel("t [s]")
@@ -91,20 +96,37 @@ def _panel(top, bottom, t, tables, index, title, unit, members, skip=()):
     bottom.grid(alpha=0.3)
 
 
-def _save(fig, axes, out, title, pdf):
-    handles, labels = {}, {}
-    for ax in axes[0]:
-        for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
-            if label not in labels:
-                handles[label], labels[label] = h, label
+def _figure(n_panels):
+    """Two rows of `n_panels` axes (quantities; differences), room for the legend on the right."""
+    return plt.subplots(2, n_panels, figsize=(4.2 * n_panels + LEGEND_WIDTH, 6.0), sharex=True,
+                        squeeze=False)
+
+
+def _save(fig, axes, out, title, pdf, tables):
+    from matplotlib.lines import Line2D
+
+    ref_name = _reference(tables)
+    others = [n for n in tables if n not in MARKERS and n != ref_name]
+    handles = {f"{ref_name} (line)": Line2D([], [], color="0.3", lw=1.2)}
+    for name in tables:
+        if name != ref_name:
+            handles[name] = Line2D([], [], color="0.3", ls="", marker=_marker(name, others),
+                                   ms=4, mfc="none")
+    handles["|diff|: solid pinocchio"] = Line2D([], [], color="0.3", lw=0.8)
+    handles["|diff|: dashed others"] = Line2D([], [], color="0.3", lw=0.8, ls="--")
+    labels = list(handles)
     fig.suptitle(title, fontsize=11)
-    # the legend to the right of every axes, never over the data
+    # a fixed layout (no tight-bbox pass: each one is a full draw) with a right margin of
+    # LEGEND_WIDTH inches for the legend, outside every axes, never over the data
+    width = fig.get_figwidth()
+    fig.subplots_adjust(left=0.8 / width, right=1 - LEGEND_WIDTH / width, bottom=0.09,
+                        top=0.86, wspace=2.0 / (width / len(axes[0])), hspace=0.08)
     fig.legend(list(handles.values()), list(labels), loc="center left",
-               bbox_to_anchor=(1.0, 0.5), fontsize=7, frameon=False)
-    fig.tight_layout()
-    fig.savefig(out, dpi=80, metadata=PNG_META, bbox_inches="tight")
+               bbox_to_anchor=(1 - (LEGEND_WIDTH - 0.1) / width, 0.5), fontsize=7,
+               frameon=False)
+    fig.savefig(out, dpi=80, metadata=PNG_META)
     if pdf:
-        fig.savefig(out.with_suffix(".pdf"), metadata=PDF_META, bbox_inches="tight")
+        fig.savefig(out.with_suffix(".pdf"), metadata=PDF_META)
     plt.close(fig)
 
 
@@ -120,8 +142,7 @@ def plot_case(traj, tables, out, pdf=True):
     mech = traj.mechanism
     index = {c: i for i, c in enumerate(COLUMNS[mech])}
     panels = PANELS[mech]
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), sharex=True,
-                             squeeze=False)
+    fig, axes = _figure(len(panels))
     originals = [n for n in tables if n.endswith("-original")]
     for j, (title, unit, members) in enumerate(panels):
         moments = unit == "N m"
@@ -129,8 +150,7 @@ def plot_case(traj, tables, out, pdf=True):
                skip=originals if moments else ())
     note = (" (original variant's moments: indeterminate, not drawn)"
             if originals and any(u == "N m" for _, u, _ in panels) else "")
-    _save(fig, axes, out, f"{mech}: {traj.name}; bottom: solid pinocchio, dashed others{note}",
-          pdf)
+    _save(fig, axes, out, f"{mech}: {traj.name}{note}", pdf, tables)
 
 
 def worst_joint(tables, joints, index):
@@ -172,9 +192,8 @@ def plot_generic(mechanism, traj, tables, columns, groups, indeterminate, out, p
                                                                    "xyz"]}),
                    (f"|{joint} moment| (worst joint)", "N m", {joint: [f"{joint}_m{c}" for c in
                                                                       "xyz"]})]
-    fig, axes = plt.subplots(2, len(panels), figsize=(4.2 * len(panels), 6.0), sharex=True,
-                             squeeze=False)
+    fig, axes = _figure(len(panels))
     for j, (title, unit, members) in enumerate(panels):
         _panel(axes[0, j], axes[1, j], traj.t, tables, index, title, unit, members)
     note = " (indeterminate columns not drawn)" if indeterminate else ""
-    _save(fig, axes, out, f"{mechanism}: {traj.name}{note}", pdf)
+    _save(fig, axes, out, f"{mechanism}: {traj.name}{note}", pdf, tables)
