@@ -1,4 +1,4 @@
-"""The `tripteron-rps` command (ARCHITECTURE.md section 6)."""
+"""The `tripteron-rps` command: solve, validate (the columns: docs/columns.md)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Output column names of every model (ARCHITECTURE.md section 5, an interface: keep exactly)."""
+"""Output column names of every model (docs/columns.md; an interface: keep them exactly)."""
 
 from __future__ import annotations
 

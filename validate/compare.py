@@ -1,4 +1,4 @@
-"""Comparison of model tables: RMSE and max abs error per quantity group (ARCHITECTURE.md s. 8)."""
+"""Comparison of model tables: RMSE and max abs error per quantity group (docs/columns.md)."""
 
 from __future__ import annotations
 

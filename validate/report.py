@@ -1,4 +1,4 @@
-"""`reports/results.csv` (ARCHITECTURE.md section 8) and `reports/README.md` rendered from it."""
+"""`reports/results.csv` (one row per pair x quantity group) and `reports/README.md` from it."""
 
 from __future__ import annotations
 
