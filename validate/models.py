@@ -258,8 +258,8 @@ def check_frame(frame, columns, inputs, traj, where, model):
     off = np.abs(t - traj.t) > TIME_TOL
     if off.any():
         k = int(np.argmax(off))
-        raise InputError(f"model {model}: t = {t[k]!r} s at sample {k}, the trajectory has "
-                         f"{traj.t[k]!r} s (tolerance {TIME_TOL:g} s)", file=where,
+        raise InputError(f"model {model}: t = {float(t[k])!r} s at sample {k}, the trajectory "
+                         f"has {float(traj.t[k])!r} s (tolerance {TIME_TOL:g} s)", file=where,
                          line=line_of(k))
     for i, name in enumerate(inputs):
         if name in names:
