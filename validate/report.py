@@ -28,12 +28,12 @@ MEANINGS = {
     "loop_force": "forces `loop<k>_f{x,y,z}` of each closure (world frame)",
     "loop_moment": "moments `loop<k>_m{x,y,z}` about C_B's origin (world frame)",
     "lock": "reactions `lock_<joint>` of the locked joints",
-    "pu_force@tripteron": "`pu_{x,y,z}_f*`: slider on upper link at the slider revolute",
-    "ul_force@tripteron": "`ul_{x,y,z}_f*`: upper on lower link at the elbow",
-    "le_force@tripteron": "`le_{x,y,z}_f*`: lower link on end-effector at its joint",
-    "rl_force@rps": "`rl_{1,2,3}_f*`: base on lower leg at the revolute centre A_k",
-    "pu_force@rps": "`pu_{1,2,3}_f*`: lower on upper leg across the prismatic joint",
-    "sp_force@rps": "`sp_{1,2,3}_f*`: upper leg on platform at the ball centre B_k",
+    "pu_force@tripteron": "`pu_{x,y,z}_f*`: slider on upper link, about the slider revolute R1",
+    "ul_force@tripteron": "`ul_{x,y,z}_f*`: upper on lower link, about the elbow R2",
+    "le_force@tripteron": "`le_{x,y,z}_f*`: lower link on end-effector, about its joint centre",
+    "rl_force@rps": "`rl_{1,2,3}_f*`: base on lower leg, about the revolute centre A_k",
+    "pu_force@rps": "`pu_{1,2,3}_f*`: lower on upper leg, about the upper rod's lower end",
+    "sp_force@rps": "`sp_{1,2,3}_f*`: upper leg on platform, about the ball centre B_k",
     "energy": "power balance sum(act * actuated rate) - d/dt(T + V)",
     "forward_acc": "actuated accelerations of the forward dynamics under the analytical forces",
     "drift_1s": "RK4 simulation's position drift after 1 s",
@@ -167,7 +167,7 @@ def _units_table(df):
         joint = f"{q.rsplit('_', 1)[0]}_force@{mech}"
         meaning = MEANINGS.get(q) or MEANINGS.get(joint, "")
         if q.endswith("_moment") and joint in MEANINGS:
-            meaning = meaning.replace("_f*", "_m*").replace(": ", " moments: ", 1)
+            meaning = meaning.replace("_f*", "_m*")
         line = f"| {q} | {unit_of(q, mech)} | {meaning} |"
         if line not in lines:
             lines.append(line)
