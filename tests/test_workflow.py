@@ -212,3 +212,29 @@ def test_relative_gate_of_mechanism_folders():
                                load_tiers(), columns=columns, groups=groups, relative=1e-10)
         assert [r["passed"] for r in rows] == [ok, True]
         assert rows[0]["tol"] == pytest.approx(1e-6 + 1e-10 * delta) and rows[1]["tol"] == 1e-10
+
+
+def test_params_file_replaces_the_catalogues(tmp_path, capsys, monkeypatch):
+    """A table of the catalogue's Tripteron agrees with the analytical model run on the
+    catalogue's parameters, and fails on `act` against one run with --params of a 1 % heavier
+    end-effector (7.5 g: ~0.07 N of gravity on act_z, far above round-off)."""
+    from tripteron_rps import TRIPTERON_COLUMNS, load_params, load_trajectory, solve
+
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "s.toml").write_text(SHORT)
+    table = solve(load_params("tripteron"), load_trajectory("s.toml"))
+    table[["t", "act_x", "act_y", "act_z"]].to_csv("m.csv", index=False, float_format="%.17g")
+    yaml = (ROOT / "models" / "tripteron.yaml").read_text()
+    assert "mass: {value: 0.75, unit: kg" in yaml and len(TRIPTERON_COLUMNS) == 61
+    (tmp_path / "heavy.yaml").write_text(yaml.replace("mass: {value: 0.75, unit: kg",
+                                                      "mass: {value: 0.7575, unit: kg"))
+    args = ["s.toml", "--no-checks", "--jobs", "1", "--models", "analytic,m", "--table", "m=m.csv"]
+    assert main([*args, "--reports", "same"]) == 0
+    assert main([*args, "--reports", "heavy", "--params", "heavy.yaml"]) == 1
+    df = read_results((tmp_path / "heavy" / "results.csv").read_text())
+    assert list(df.quantity) == ["act"] and 0.01 < df.max_abs[0] < 0.2
+    capsys.readouterr()
+    (tmp_path / "rps.yaml").write_text((ROOT / "models" / "rps.yaml").read_text())
+    assert main([*args, "--reports", "x", "--params", "rps.yaml"]) == 2
+    assert ("error: rps.yaml: parameters for 'rps' (--params), the trajectory s.toml is for "
+            "'tripteron'") in capsys.readouterr().err

@@ -110,7 +110,9 @@ def compare_partial(mechanism, trajectory, tables, provided, pairs, tiers, *, co
         groups: quantity -> columns (default: `column_groups(mechanism)`).
         relative: None for the built-in tiers, or the factor of the relative gate (section-9
             mechanisms: `relative_tolerance`).
-        indeterminate: columns reported without a gate (redundant closures).
+        indeterminate: columns that move along redundant closure rows: a group's figures are
+            over its other columns (gated), or over all of them, ungated, when every column of
+            the group is indeterminate.
 
     Returns:
         list of row dicts (RESULT_COLUMNS); a group neither model of a pair provides gives no row.
@@ -126,6 +128,8 @@ def compare_partial(mechanism, trajectory, tables, provided, pairs, tiers, *, co
             idx = [index[c] for c in cols if c in have]
             if not idx:
                 continue
+            determinate = [i for i in idx if columns[i] not in indeterminate]
+            idx = determinate or idx
             xa, xb = tables[a][:, idx], tables[b][:, idx]
             diff = xa - xb
             if quantity == "pose" and len(idx) == len(cols):

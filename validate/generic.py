@@ -70,9 +70,21 @@ def _library():
     return load_mechanism, output_columns, registry
 
 
-def _indeterminate(registry, mech):
+def _indeterminate(registry, mech, engines):
+    """Columns any engine that ran marks indeterminate (redundant closure rows)."""
     find = getattr(registry, "indeterminate_columns", None)
-    return frozenset(find(mech)) if find is not None else frozenset()
+    if find is None:
+        return frozenset()
+    return frozenset().union(*(find(mech, e) for e in engines))
+
+
+def _motion(path, mech):
+    """The trajectory of `mech` (its ``name_mot`` joints), by the mechanism's own loader."""
+    try:
+        from tripteron_rps.mechanism.motion import load_motion
+    except ImportError:
+        return load_trajectory(path)
+    return load_motion(path, mech)
 
 
 def run_generic(path, result, plots_dir, options):
@@ -81,7 +93,7 @@ def run_generic(path, result, plots_dir, options):
     path = Path(path)
     name = tomllib.loads(path.read_text(encoding="utf-8-sig"))["mechanism"]
     mech = load_mechanism(name, relative_to=path.parent)
-    traj = load_trajectory(path)
+    traj = _motion(path, mech)
     columns = output_columns(mech)
     result.mechanism, result.trajectory = mech.name, traj.name
     tables, provided = {}, {}
@@ -107,7 +119,7 @@ def run_generic(path, result, plots_dir, options):
     if len(tables) < 2:
         raise InputError(f"only {len(tables)} model runs for {mech.name}: --models must pick at "
                          "least two", file=str(path))
-    indeterminate = _indeterminate(registry, mech)
+    indeterminate = _indeterminate(registry, mech, [e for e in ENGINES if e in tables])
     names = [m for m in ("analytic", *ENGINES) if m in tables] + [s.name for s in options.user
                                                                    if s.name in tables]
     result.rows = compare_partial(mech.name, traj.name, tables, provided,

@@ -28,6 +28,7 @@ class RunOptions:
         data_dir: where each model's table is written (``--keep-tables``), or None.
         progress: draw a progress bar inside the case (a terminal, one case at a time).
         pdf: write every figure as PDF beside the PNG.
+        params_as_given: ``--params`` as typed (for messages).
     """
 
     models: tuple[str, ...] | None = None
@@ -37,6 +38,7 @@ class RunOptions:
     data_dir: str | None = None
     progress: bool = False
     pdf: bool = True
+    params_as_given: str | None = None
 
     def wants(self, name):
         """Whether model `name` runs."""
@@ -93,4 +95,4 @@ def from_args(args, n_trajectories, cwd=None):
             raise InputError("no such file (--params)", file=args.params)
         params = str(path.resolve())
     return RunOptions(models=models, user=tuple(user), params=params,
-                      checks=not args.no_checks)
+                      checks=not args.no_checks, params_as_given=args.params)

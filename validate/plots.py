@@ -2,7 +2,8 @@
 
 Every model is overlaid. Top row: the quantity of each model (lines: the reference model, the
 analytical one when it ran; markers: the others). Bottom row: |model - reference| on a log
-scale, so a round-off agreement is visible as ~1e-13. The legend sits outside the axes.
+scale (its envelope over runs of samples on a dense trajectory), so a round-off agreement is
+visible as ~1e-13. The legend sits outside the axes.
 
 Indeterminate quantities are not drawn: the over-constrained Tripteron's joint moments (three
 self-stress couples, minimum-norm in the engines) and, for a mechanism folder, the columns its
@@ -42,6 +43,7 @@ PANELS = {
 MARKERS = {"pinocchio": "o", "mujoco": "x", "pinocchio-original": "s", "mujoco-original": "+"}
 OTHER_MARKERS = ("^", "v", "D", "*", "<", ">")
 PNG_META = {"Software": None}
+ENVELOPE_BLOCKS = 250  # the bottom row draws the max |difference| over this many runs of samples
 LEGEND_WIDTH = 1.9  # in: the figure's right margin, holding the legend
 PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
 
@@ -49,6 +51,22 @@ PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
 def _series(table, index, cols):
     values = table[:, [index[c] for c in cols]]
     return values[:, 0] if len(cols) == 1 else np.linalg.norm(values, axis=1)
+
+
+def _envelope(t, d, blocks=ENVELOPE_BLOCKS):
+    """The max of `d` over `blocks` consecutive runs of samples (at their mean time).
+
+    A dense trajectory's differences (thousands of samples of round-off) would fill the bottom
+    row solid; their envelope shows the same worst case, readable, in a small PDF.
+    """
+    k = -(-len(t) // blocks)
+    if k <= 1:
+        return t, d
+    n = len(t) // k * k
+    tb, db = t[:n].reshape(-1, k).mean(axis=1), d[:n].reshape(-1, k).max(axis=1)
+    if n < len(t):
+        tb, db = np.append(tb, t[n:].mean()), np.append(db, d[n:].max())
+    return tb, db
 
 
 def _marker(name, others):
@@ -82,8 +100,8 @@ def _panel(top, bottom, t, tables, index, title, unit, members, skip=()):
                 continue
             top.plot(t[::every], y[::every], _marker(name, others), color=color, ms=3,
                      mfc="none")
-            bottom.plot(t, np.maximum(np.abs(y - ref), 1e-17), lw=0.8, color=color,
-                            ls="-" if name.startswith("pinocchio") else "--")
+            bottom.plot(*_envelope(t, np.maximum(np.abs(y - ref), 1e-17)), lw=0.8, color=color,
+                        ls="-" if name.startswith("pinocchio") else "--")
     # the members' colours above the axes, the models' markers in the figure's margin
     top.legend(loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=max(1, len(members)),
                fontsize=7, frameon=False, handlelength=1.5, borderaxespad=0.1)
@@ -119,7 +137,7 @@ def _save(fig, axes, out, title, pdf, tables):
     # a fixed layout (no tight-bbox pass: each one is a full draw) with a right margin of
     # LEGEND_WIDTH inches for the legend, outside every axes, never over the data
     width = fig.get_figwidth()
-    fig.subplots_adjust(left=0.8 / width, right=1 - LEGEND_WIDTH / width, bottom=0.09,
+    fig.subplots_adjust(left=0.95 / width, right=1 - LEGEND_WIDTH / width, bottom=0.09,
                         top=0.86, wspace=2.0 / (width / len(axes[0])), hspace=0.08)
     fig.legend(list(handles.values()), list(labels), loc="center left",
                bbox_to_anchor=(1 - (LEGEND_WIDTH - 0.1) / width, 0.5), fontsize=7,
@@ -154,17 +172,20 @@ def plot_case(traj, tables, out, pdf=True):
 
 
 def worst_joint(tables, joints, index):
-    """The tree joint whose wrench differs most between two models (max abs, any component)."""
+    """The tree joint whose wrench differs most between two models.
+
+    The max abs difference of any of its columns (`joints`: joint -> columns); where every
+    model agrees exactly, the joint with the largest wrench.
+    """
     names = list(tables)
-    best, worst = None, -1.0
-    for joint in joints:
-        idx = [index[f"{joint}_{c}"] for c in ("fx", "fy", "fz", "mx", "my", "mz")]
-        for i, a in enumerate(names):
-            for b in names[i + 1:]:
-                d = np.nanmax(np.abs(tables[a][:, idx] - tables[b][:, idx]), initial=0.0)
-                if d > worst:
-                    best, worst = joint, d
-    return best
+
+    def score(joint):
+        idx = [index[c] for c in joints[joint]]
+        diff = max((np.nanmax(np.abs(tables[a][:, idx] - tables[b][:, idx]), initial=0.0)
+                    for i, a in enumerate(names) for b in names[i + 1:]), default=0.0)
+        return diff, np.nanmax(np.abs(tables[names[0]][:, idx]), initial=0.0)
+
+    return max(joints, key=score)
 
 
 def plot_generic(mechanism, traj, tables, columns, groups, indeterminate, out, pdf=True):
@@ -182,16 +203,17 @@ def plot_generic(mechanism, traj, tables, columns, groups, indeterminate, out, p
     """
     index = {c: i for i, c in enumerate(columns)}
     acts = {c.removeprefix("act_"): [c] for c in groups.get("act", [])}
-    joints = list(dict.fromkeys(c.rsplit("_", 1)[0] for c in
-                                groups.get("joint_force", []) + groups.get("joint_moment", [])
-                                if c not in indeterminate))
-    panels = [("actuators", "N or N m", acts)]
+    joints = {}  # joint -> its determinate wrench columns
+    for c in groups.get("joint_force", []) + groups.get("joint_moment", []):
+        if c not in indeterminate:
+            joints.setdefault(c.rsplit("_", 1)[0], []).append(c)
+    panels = [("actuators", "N, N m", acts)]
     joint = worst_joint(tables, joints, index) if joints else None
     if joint is not None:
-        panels += [(f"|{joint} force| (worst joint)", "N", {joint: [f"{joint}_f{c}" for c in
-                                                                   "xyz"]}),
-                   (f"|{joint} moment| (worst joint)", "N m", {joint: [f"{joint}_m{c}" for c in
-                                                                      "xyz"]})]
+        for kind, title, unit in (("_f", "force", "N"), ("_m", "moment", "N m")):
+            cols = [c for c in joints[joint] if c[-3:-1] == kind]
+            if cols:
+                panels.append((f"|{joint} {title}| (worst joint)", unit, {joint: cols}))
     fig, axes = _figure(len(panels))
     for j, (title, unit, members) in enumerate(panels):
         _panel(axes[0, j], axes[1, j], traj.t, tables, index, title, unit, members)

@@ -22,8 +22,9 @@ def parameters(traj, options):
         return load_params(traj.mechanism)
     params = load_params(options.params)
     if params.mechanism != traj.mechanism:
-        raise InputError(f"--params {options.params} is for {params.mechanism!r}, the trajectory "
-                         f"for {traj.mechanism!r}", file=traj.source or None)
+        raise InputError(f"parameters for {params.mechanism!r} (--params), the trajectory "
+                         f"{Path(traj.source).name} is for {traj.mechanism!r}",
+                         file=options.params_as_given or options.params)
     return params
 
 
