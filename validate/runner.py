@@ -13,9 +13,8 @@ from tripteron_rps import TripteronRpsError, load_trajectory, solve_array
 from tripteron_rps.columns import COLUMNS
 
 from . import checks, plots, progress
-from .compare import compare_partial, pairs_of
+from .compare import compare_partial, models_of, pairs_of
 from .gates import load_tiers
-from .models import BUILTIN
 from .options import RunOptions
 from .tables import case_tables, keep, parameters
 
@@ -82,7 +81,8 @@ def run_case(path, plots_dir=None, perturbations=None, options=None):
         result.mechanism, result.trajectory = traj.mechanism, traj.name
         base = parameters(traj, options)
         tiers = load_tiers()
-        bar = progress.bar(len(BUILTIN) + len(options.user) + 2, traj.name, options.progress)
+        n_models = sum(options.wants(m) for m, _, _ in models_of(traj.mechanism))
+        bar = progress.bar(n_models + len(options.user) + 2, traj.name, options.progress)
         tables, provided, result.models = case_tables(traj, base, perturbations, options,
                                                       result.seconds, bar.step)
         rows = compare_partial(traj.mechanism, traj.name, tables, provided,
