@@ -75,23 +75,22 @@ def _perturbations(specs):
 
 def _run_all(paths, plots_dir, perturbations, jobs, opts=None):
     opts = opts or options.RunOptions()
-    args = [(str(p), str(plots_dir), perturbations, opts) for p in paths]
     results = []
     parallel = jobs > 1 and len(paths) > 1
     # one bar over the cases; inside a case a bar over its models when cases run one at a time
     bar = progress.bar(len(paths), "cases", progress.enabled() and len(paths) > 1)
     opts = dataclasses.replace(opts, progress=progress.enabled() and not parallel)
-    args = [(*a[:3], opts) for a in args]
+    args = [(str(p), str(plots_dir), perturbations) for p in paths]
     try:
         if parallel:
             with ProcessPoolExecutor(max_workers=min(jobs, len(paths))) as pool:
-                futures = [pool.submit(run_case, *a) for a in args]
+                futures = [pool.submit(run_case, *a, options=opts) for a in args]
                 for i, fut in enumerate(futures):
                     results.append(fut.result())
                     _progress(i, len(paths), results[-1], bar)
         else:
             for i, a in enumerate(args):
-                results.append(run_case(*a))
+                results.append(run_case(*a, options=opts))
                 _progress(i, len(paths), results[-1], bar)
     finally:
         bar.close()

@@ -55,7 +55,7 @@ def _fine(traj):
     return load_trajectory(traj.source, refine=2)
 
 
-def run_case(path, plots_dir=None, perturbations=None, options=None):
+def run_case(path, plots_dir=None, perturbations=None, *, options=None):
     """Run every model and check on one trajectory file.
 
     Args:
