@@ -238,3 +238,33 @@ def test_params_file_replaces_the_catalogues(tmp_path, capsys, monkeypatch):
     assert main([*args, "--reports", "x", "--params", "rps.yaml"]) == 2
     assert ("error: rps.yaml: parameters for 'rps' (--params), the trajectory s.toml is for "
             "'tripteron'") in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("argv", [["--help"], ["solve", "--help"], ["validate", "--help"]])
+def test_help_points_only_at_files_in_the_repository(argv, capsys):
+    from tripteron_rps.cli import main as cli
+
+    with pytest.raises(SystemExit) as exc:
+        cli(argv)
+    out = capsys.readouterr().out
+    assert exc.value.code == 0 and "usage: tripteron-rps" in out
+    assert "shared" not in out and "ARCHITECTURE" not in out
+    for path in re.findall(r"docs/[\w.-]+\.md", out.replace("\n", "")):
+        assert (ROOT / path).is_file(), path
+
+
+def test_progress_bar_only_on_a_terminal(monkeypatch):
+    """Under pytest stderr is captured (not a terminal): no bar. Forced on, tqdm draws the steps
+    on stderr; closing removes it."""
+    from validate import progress
+
+    assert not progress.enabled()
+    off = progress.bar(3, "case")
+    off.step("analytic")
+    assert off._bar is None
+    buf = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", buf)
+    on = progress.bar(2, "case", on=True)
+    on.step("analytic")
+    on.close()
+    assert "case" in buf.getvalue() and "1/2" in buf.getvalue()

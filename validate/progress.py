@@ -19,7 +19,7 @@ class _Bar:
             from tqdm import tqdm
 
             self._bar = tqdm(total=total, desc=desc, unit="step", leave=False, file=sys.stderr,
-                             dynamic_ncols=True)
+                             dynamic_ncols=True, mininterval=0.0)  # steps are coarse: draw each
 
     def step(self, label=""):
         """One step done; `label` names what was just finished."""
