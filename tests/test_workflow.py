@@ -186,6 +186,8 @@ T = [f"{0.002 * k!r}" for k in range(11)]
      "m.csv:7", "t = 0.0100001 s at sample 5"),
     ("t,act_x,act_y,act_z\n" + "".join(f"{t},1,x,3\n" for t in T), "m.csv:2",
      "column act_y: 'x' is not a number"),
+    (",t,act_x,act_y,act_z\n" + "".join(f"{k},{t},1,2,3\n" for k, t in enumerate(T)), "m.csv:1",
+     "column 1 of model m has no name (an index column?"),
 ])
 def test_a_bad_table_is_one_located_error(tmp_path, capsys, monkeypatch, text, where, what):
     line = _bad(tmp_path, capsys, monkeypatch, text)

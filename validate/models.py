@@ -229,6 +229,10 @@ def check_frame(frame, columns, inputs, traj, where, model):
     header_line = 1 if is_table else None
     names = [str(c) for c in frame.columns]
     for j, name in enumerate(names):
+        if not name.strip() or name.startswith("Unnamed:"):
+            raise InputError(f"column {j + 1} of model {model} has no name (an index column? "
+                             "write the table without one, e.g. to_csv(index=False))",
+                             file=where, line=header_line)
         if name not in columns:
             raise InputError(f"unknown column {name!r} (column {j + 1}) in model {model}; the "
                              "columns are listed in docs/columns.md", file=where, line=header_line)
