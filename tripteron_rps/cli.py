@@ -1,4 +1,4 @@
-"""The `tripteron-rps` command (ARCHITECTURE.md section 6).
+"""The `tripteron-rps` command: solve, check, validate (the columns: docs/columns.md).
 
 Only argparse and light modules are imported at the top: numpy, pandas, sympy and the engines
 load when a command runs, so that ``--help`` and usage errors return at once.
@@ -41,7 +41,7 @@ def _parser():
                    "mechanism folder (robot.yaml + URDF, docs/mechanisms.md)")
     p.add_argument("trajectory", help="trajectory file (.toml expressions or .csv samples)")
     p.add_argument("--out", required=True,
-                   help="output CSV (ARCHITECTURE.md section 5 columns); '-' for stdout")
+                   help="output CSV (the columns: docs/columns.md); '-' for stdout")
     p.add_argument("--model", default=None,
                    help=f"{', '.join(MODELS)} (default analytic; pinocchio for a mechanism folder)")
     p.add_argument("--variant", choices=VARIANTS, default="modified")
@@ -58,6 +58,9 @@ def _parser():
                    "number of [S J_c^T], closure residual) on stderr")
     c = sub.add_parser("check", help="what the engines see in a mechanism folder")
     c.add_argument("mechanism", help="catalogue name or mechanism folder")
+    sub.add_parser("validate", add_help=False,
+                   help="compare models (yours too: --model, --table) and gate them; the same "
+                   "harness as `python -m validate` (tripteron-rps validate --help)")
     return parser
 
 
@@ -109,7 +112,14 @@ def _solve(args):
 
 
 def main(argv=None):
-    """Run the command line; returns the exit status (0 ok, 2 bad input)."""
+    """Run the command line; returns the exit status (0 ok, 1 a gate fails, 2 bad input)."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["validate"]:
+        # the harness (the `validate` package installed beside this one); imported only here:
+        # the library never imports it
+        from validate.__main__ import main as validate_main
+
+        return validate_main(argv[1:], prog="tripteron-rps validate")
     args = _parser().parse_args(argv)
     install_warning_lines(context=getattr(args, "trajectory", None))
     if args.command == "check":

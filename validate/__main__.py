@@ -1,6 +1,9 @@
 """`python -m validate [TRAJECTORY ...] [--reports DIR] [--check] [--jobs N]`.
 
-ARCHITECTURE.md section 6.
+Also `tripteron-rps validate` (the same harness). Your own models: `--model module:function`,
+`--table NAME=FILE.csv`, `--models a,b`, `--params`, `--keep-tables`, `--no-checks`
+(docs/validating-your-model.md; the columns: docs/columns.md). Paths are relative to the folder
+it is run in.
 
 Exit status: 0 every gate holds, 1 a gate fails (the failing rows are printed), 2 bad input
 (a trajectory that cannot be read, reached or solved; its error is printed, the other cases
@@ -13,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import os
 import sys
 import tempfile
@@ -26,7 +30,9 @@ import numpy as np
 from tripteron_rps.errors import TripteronRpsError
 from tripteron_rps.output import Terminated, sigterm_raises
 
+from . import latex, options, progress
 from .gates import load_tiers, tier_of
+from .generic import is_generic
 from .report import read_results, render_readme, results_frame, versions, write_reports
 from .reportdir import ReportsFolder
 from .runner import (
@@ -54,11 +60,16 @@ FIGURE_RTOL = 1e-2
 CHUNK = 10  # replay windows per part of `--jobs` (5 s of trajectory)
 
 
-def _parser():
-    p = argparse.ArgumentParser(prog="python -m validate", description=__doc__.splitlines()[0])
+def _parser(prog="python -m validate"):
+    p = argparse.ArgumentParser(prog=prog, description="Compare every model of each trajectory "
+                                "(analytical, Pinocchio, MuJoCo and your own) and gate them; "
+                                "exit 0 all gates hold, 1 a gate fails, 2 bad input. Columns, "
+                                "signs, frames, units: docs/columns.md.")
     p.add_argument("trajectories", nargs="*", help="trajectory files (default: all in "
                    "validate/trajectories/)")
-    p.add_argument("--reports", default=None, help="reports folder (default: reports/)")
+    p.add_argument("--reports", default=None, help="reports folder (default: reports/ in the "
+                   "current folder; in the repository root the committed reports, which only "
+                   "the catalogue writes)")
     p.add_argument("--check", action="store_true",
                    help="re-run and fail (exit 1) when the committed reports are stale")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
@@ -66,6 +77,7 @@ def _parser():
     p.add_argument("--perturb", action="append", default=[], metavar="MODEL:FIELD=FACTOR",
                    help="scale one parameter of one model, e.g. analytic:ee_mass=1.01 "
                    "(shows that a gate fails; repeatable)")
+    options.add_arguments(p)
     return p
 
 
@@ -74,31 +86,41 @@ def _pool(jobs):
                                initargs=(os.getpid(),))
 
 
-def _tasks(paths, plots_dir, perturbations):
-    """Every part of every case: (case index, part key, function, args), longest first.
+def _tasks(paths, plots_dir, perturbations, opts):
+    """Every part of every case: (case index, part key, function, args, kwargs), longest first.
 
     A case's models, comparison and energy check run as one part, each engine's forward check
     as another, and its windowed replay as parts of at most `CHUNK` windows per engine, so
-    that a long trajectory spreads over every worker.
+    that a long trajectory spreads over every worker. A mechanism folder's case, or one without
+    checks (``--no-checks``, no analytical model picked), is one part.
     """
     cases, forward, replays = [], [], {"mujoco": [], "pinocchio": []}
+    checked = opts.checks and opts.wants("analytic")
     for i, p in enumerate(paths):
-        cases.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, False,
-                                             False)))
-        forward += [(i, ("forward", e), forward_part, (str(p), perturbations, e))
-                    for e in ENGINES]
+        split = checked and not is_generic(p)
+        cases.append((i, "case", run_case, (str(p), str(plots_dir), perturbations, not split,
+                                             not split), {"options": opts}))
+        if not split:
+            continue
+        forward += [(i, ("forward", e), forward_part, (str(p), perturbations, e),
+                     {"params": opts.params}) for e in ENGINES]
         n = replay_windows(p)
         for engine, tasks in replays.items():
             for first in range(0, max(n, 1), CHUNK):
                 windows = (first, min(first + CHUNK, n)) if n else None
                 tasks.append((i, ("drift", engine, first), drift_task,
-                              (str(p), perturbations, engine, windows)))
+                              (str(p), perturbations, engine, windows), {"params": opts.params}))
     return cases + replays["mujoco"] + forward + replays["pinocchio"]
 
 
-def _run_all(paths, plots_dir, perturbations, jobs):
+def _run_all(paths, plots_dir, perturbations, jobs, opts=None):
     """Run every part (`--jobs` processes); returns one merged CaseResult per path."""
-    tasks = _tasks(paths, plots_dir, perturbations)
+    opts = opts or options.RunOptions()
+    parallel = jobs > 1
+    # one bar over the cases; inside a case a bar over its models when parts run one at a time
+    bar = progress.bar(len(paths), "cases", progress.enabled() and len(paths) > 1)
+    opts = dataclasses.replace(opts, progress=progress.enabled() and not parallel)
+    tasks = _tasks(paths, plots_dir, perturbations, opts)
     outputs = collections.defaultdict(dict)
     left = collections.Counter(t[0] for t in tasks)
 
@@ -107,21 +129,24 @@ def _run_all(paths, plots_dir, perturbations, jobs):
         outputs[i][task[1]] = value
         left[i] -= 1
         if not left[i]:
-            _progress(i, len(paths), _merge(paths[i], outputs[i]))
+            _progress(i, len(paths), _merge(paths[i], outputs[i]), bar)
 
-    if jobs > 1 and len(tasks) > 1:
-        pool = _pool(min(jobs, len(tasks)))
-        try:
-            futures = {pool.submit(_guarded, t[2], t[3]): t for t in tasks}
-            for fut in as_completed(futures):
-                finished(futures[fut], fut.result())
-        except BaseException:
-            _end_pool(pool)
-            raise
-        pool.shutdown()
-    else:
-        for t in tasks:
-            finished(t, _guarded(t[2], t[3]))
+    try:
+        if parallel and len(tasks) > 1:
+            pool = _pool(min(jobs, len(tasks)))
+            try:
+                futures = {pool.submit(_guarded, t[2], t[3], t[4]): t for t in tasks}
+                for fut in as_completed(futures):
+                    finished(futures[fut], fut.result())
+            except BaseException:
+                _end_pool(pool)
+                raise
+            pool.shutdown()
+        else:
+            for t in tasks:
+                finished(t, _guarded(t[2], t[3], t[4]))
+    finally:
+        bar.close()
     return [_merge(p, outputs[i]) for i, p in enumerate(paths)]
 
 
@@ -146,10 +171,10 @@ class PartError:
     message: str
 
 
-def _guarded(fn, args):
+def _guarded(fn, args, kwargs):
     """Run one part; a bad input or a bug becomes a `PartError` (run_case reports its own)."""
     try:
-        return fn(*args)
+        return fn(*args, **kwargs)
     except TripteronRpsError as exc:
         return PartError(str(exc.located(file=args[0]) if exc.file is None else exc))
     except Exception as exc:
@@ -161,8 +186,8 @@ def _merge(path, outputs):
     case = outputs["case"]
     result = CaseResult(path=case.path, mechanism=case.mechanism, trajectory=case.trajectory,
                         rows=list(case.rows), seconds=dict(case.seconds), error=case.error,
-                        notes=list(case.notes))
-    if result.error:
+                        notes=list(case.notes), models=dict(case.models))
+    if result.error or ("forward", ENGINES[0]) not in outputs:  # no checks (or run in the case)
         return result
     for engine in ENGINES:
         value = outputs[("forward", engine)]
@@ -186,15 +211,19 @@ def _merge(path, outputs):
     return result
 
 
-def _progress(i, n, result):
+def _progress(i, n, result, bar=None):
     name = result.trajectory or Path(result.path).stem
+    write = bar.write if bar is not None else (lambda line: print(line, file=sys.stderr))
+    if bar is not None:
+        bar.step(name)
     if result.error:
-        print(f"[{i + 1}/{n}] {name}: ERROR", file=sys.stderr)
+        write(f"[{i + 1}/{n}] {name}: ERROR")
         return
     parts = ", ".join(f"{k} {v:.2f} s" for k, v in result.seconds.items())
     total = sum(result.seconds.values())
-    print(f"[{i + 1}/{n}] {result.mechanism}/{name}: {parts} (total {total:.2f} s)",
-          file=sys.stderr)
+    write(f"[{i + 1}/{n}] {result.mechanism}/{name}: {parts} (total {total:.2f} s)")
+    for model, info in result.models.items():
+        write(f"  model {model} from {info['source']}: left out {info['left_out']}")
 
 
 def _summary(df):
@@ -243,12 +272,26 @@ def _stale(committed_dir, csv_text):
             reasons.append(f"{readme} is not what {path} renders to")
     else:
         reasons.append(f"{readme} or {env_path} is missing")
+    reasons += latex.stale(committed_dir, path.read_text())
     return reasons
 
 
-def main(argv=None):
+def _default_reports(args):
+    """``reports/`` where the harness runs; the committed reports for the catalogue and --check.
+
+    Returns None when the default would overwrite the committed reports with a run of one's own.
+    """
+    if args.reports:
+        return Path(args.reports)
+    here = Path.cwd() / "reports"
+    if args.check or not args.trajectories:
+        return REPORTS if args.check or here.resolve() == REPORTS.resolve() else here
+    return None if here.resolve() == REPORTS.resolve() else here
+
+
+def main(argv=None, prog="python -m validate"):
     """Run the harness; returns the exit status."""
-    args = _parser().parse_args(argv)
+    args = _parser(prog).parse_args(argv)
     with sigterm_raises():
         try:
             return _main(args)
@@ -267,7 +310,9 @@ def _main(args):
     perturbations = parse_perturbations(args.perturb)
     paths = [Path(p) for p in args.trajectories] or sorted(TRAJECTORIES.glob("*.toml")) + sorted(
         TRAJECTORIES.glob("*.csv"))
-    if args.trajectories and not args.reports and not args.check:
+    opts = options.from_args(args, len(paths))
+    reports = _default_reports(args)
+    if reports is None:
         raise TripteronRpsError("name a --reports DIR for your own trajectories (reports/ holds "
                                 "the committed report of the catalogue)")
     by_stem = collections.defaultdict(list)
@@ -277,20 +322,21 @@ def _main(args):
         if len(same) > 1:
             raise TripteronRpsError(f"trajectories {' and '.join(same)} share the name {stem!r} "
                                     "(the report's rows and plots are named by it); rename one")
-    reports = Path(args.reports) if args.reports else REPORTS
     if args.check:
         with tempfile.TemporaryDirectory(prefix="tripteron-rps-check-") as tmp:
-            return _run(args, paths, perturbations, Path(tmp), reports, None)
+            return _run(args, paths, perturbations, opts, Path(tmp), reports, None)
     folder = ReportsFolder(reports)
     with folder.session() as staging:
-        return _run(args, paths, perturbations, staging, reports, folder)
+        return _run(args, paths, perturbations, opts, staging, reports, folder)
 
 
-def _run(args, paths, perturbations, staging, reports, folder):
+def _run(args, paths, perturbations, opts, staging, reports, folder):
     """Run the cases into `staging`; swap it into `folder` (None: --check, compare only)."""
     start = time.perf_counter()
     (staging / "plots").mkdir()
-    results = _run_all(paths, staging / "plots", perturbations, args.jobs)
+    if args.keep_tables:
+        opts = dataclasses.replace(opts, data_dir=str(staging / "data"))
+    results = _run_all(paths, staging / "plots", perturbations, args.jobs, opts)
     errors = [r.error for r in results if r.error]
     rows = [row for r in results for row in r.rows]
     for e in errors:
@@ -301,7 +347,8 @@ def _run(args, paths, perturbations, staging, reports, folder):
     if not rows:
         print("error: no case ran", file=sys.stderr)
         return 2
-    csv_text = write_reports(staging, rows, versions())
+    models = {name: info for r in results for name, info in r.models.items()}
+    csv_text = write_reports(staging, rows, versions(), models)
     df = results_frame(rows)
     print(_summary(df))
     failed = df[~df.passed]

@@ -19,10 +19,13 @@ from pathlib import Path
 import numpy as np
 
 from tripteron_rps import InputError, TripteronRpsError, load_params, load_trajectory, solve_array
+from tripteron_rps.columns import COLUMNS
 
-from . import checks, plots
-from .compare import compare_tables, error_row, models_of
+from . import checks, plots, progress
+from .compare import compare_partial, error_row, models_of, pairs_of
 from .gates import load_tiers
+from .options import RunOptions
+from .tables import case_tables, keep, parameters
 
 ENGINES = ("pinocchio", "mujoco")
 MODEL_NAMES = ("analytic", "pinocchio", "mujoco", "pinocchio-original", "mujoco-original")
@@ -42,6 +45,7 @@ class CaseResult:
     seconds: dict = field(default_factory=dict)
     error: str | None = None
     notes: list = field(default_factory=list)
+    models: dict = field(default_factory=dict)  # the researcher's: name -> {source, left_out}
 
 
 def perturbed(params, perturbations):
@@ -171,16 +175,17 @@ def replay_windows(path):
     return checks.rk4.restart_samples(n_out, every).size
 
 
-def drift_part(path, perturbations, engine, windows=None):
+def drift_part(path, perturbations, engine, windows=None, params=None):
     """Worst drift of each window of one engine's windowed replay [m], shape (W,), or None.
 
     None when the replay is left out (`left_out` says why). The forces are the
     (perturbed) analytical model's on the half-step grid; the engine is
     simulated with the unperturbed parameters (so a wrong analytical model drifts).
-    `windows` = (first, stop) replays windows first..stop-1 only (None: all).
+    `windows` = (first, stop) replays windows first..stop-1 only (None: all). `params`: a
+    parameter file replacing the catalogue's (``--params``), or None.
     """
     traj = load_trajectory(path)
-    base = load_params(traj.mechanism)
+    base = load_params(params or traj.mechanism)
     fine = replay_grid(traj)
     if fine is None:
         return None
@@ -203,26 +208,29 @@ def drift_result_rows(mechanism, trajectory, worst, tiers):
             for engine in ENGINES]
 
 
-def forward_part(path, perturbations, engine):
+def forward_part(path, perturbations, engine, params=None):
     """The ``forward_acc`` row of one engine (a part of its own for `--jobs`)."""
     traj = load_trajectory(path)
-    base = load_params(traj.mechanism)
+    base = load_params(params or traj.mechanism)
     analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
     table = solve_array(analytic, traj)
     return checks.forward_rows(base, traj, table, load_tiers(), engines=(engine,))
 
 
-def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True):
+def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True, *,
+             options=None):
     """Run every model and check on one trajectory file.
 
     Args:
         path: trajectory file.
-        plots_dir: where to write ``<trajectory>.png`` (None: no plot).
+        plots_dir: where to write ``<trajectory>.png`` and ``.pdf`` (None: no plot).
         perturbations: model name -> {dotted field: factor}, to show that a gate can fail
             (fields this mechanism does not have are skipped).
         drift: run the windowed replay here too (False: the caller runs `drift_part`).
         forward: run the forward-dynamics checks here too (False: the caller runs
             `forward_part`).
+        options: `RunOptions` (models picked, the researcher's models, ``--params``, checks,
+            kept tables); default: every built-in model and every check.
 
     Returns:
         CaseResult; `error` is the located message of a bad input (the case then has no rows);
@@ -230,18 +238,25 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True)
     """
     result = CaseResult(path=str(path))
     perturbations = perturbations or {}
+    options = options or RunOptions()
+    bar = progress.bar(0, Path(path).stem, False)
     try:
+        from .generic import is_generic, run_generic
+
+        if is_generic(path):
+            return run_generic(path, result, plots_dir, options)
         traj = load_trajectory(path)
         result.mechanism, result.trajectory = traj.mechanism, traj.name
-        base = load_params(traj.mechanism)
+        base = parameters(traj, options)
         tiers = load_tiers()
-        tables = {}
-        for name, model, variant in models_of(traj.mechanism):
-            params = perturbed(base, _applicable(base, perturbations.get(name, {})))
-            start = time.perf_counter()
-            tables[name] = solve_array(params, traj, model=model, variant=variant)
-            result.seconds[name] = time.perf_counter() - start
-        rows = compare_tables(traj.mechanism, traj.name, tables, tiers)
+        n_models = sum(options.wants(m) for m, _, _ in models_of(traj.mechanism))
+        bar = progress.bar(n_models + len(options.user) + 2, traj.name, options.progress)
+        tables, provided, result.models = case_tables(traj, base, perturbations, options,
+                                                      result.seconds, bar.step)
+        rows = compare_partial(traj.mechanism, traj.name, tables, provided,
+                               pairs_of(traj.mechanism, list(tables)), tiers)
+        if not options.checks or "analytic" not in tables:
+            return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
         start = time.perf_counter()
         rows += checks.energy_rows(base, traj, tables, tiers)
         if forward:
@@ -252,16 +267,29 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True)
             rows += [checks.left_out_row(traj.mechanism, traj.name, "drift_window", engine)
                      for engine in ENGINES]
         elif drift:
-            worst = {e: drift_part(path, perturbations, e) for e in ENGINES}
+            worst = {e: drift_part(path, perturbations, e, params=options.params)
+                     for e in ENGINES}
             rows += drift_result_rows(traj.mechanism, traj.name, worst, tiers)
         result.seconds["checks"] = time.perf_counter() - start
-        if plots_dir is not None:
-            plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png")
-        result.rows = rows
+        bar.step("checks")
+        return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
     except TripteronRpsError as exc:
         result.error = str(exc.located(file=path) if exc.file is None else exc)
     except Exception as exc:  # a bug, not bad input: report it as this case's error, run the rest
         result.error = internal_error(path, exc)
+    finally:
+        bar.close()
+    return result
+
+
+def _finish(result, traj, tables, provided, rows, plots_dir, options, bar):
+    """Plots and kept tables of a case whose rows are complete."""
+    if plots_dir is not None:
+        plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png", pdf=options.pdf)
+    bar.step("plots")
+    if options.data_dir is not None:
+        keep(tables, provided, COLUMNS[traj.mechanism], Path(options.data_dir) / traj.name)
+    result.rows = rows
     return result
 
 
@@ -274,10 +302,10 @@ def internal_error(path, exc):
             f"({Path(where.filename).name}:{where.lineno})")
 
 
-def drift_task(path, perturbations, engine, windows=None):
+def drift_task(path, perturbations, engine, windows=None, params=None):
     """`drift_part` for the process pool: (worst per window or None, seconds)."""
     start = time.perf_counter()
-    worst = drift_part(path, perturbations, engine, windows)
+    worst = drift_part(path, perturbations, engine, windows, params)
     return worst, time.perf_counter() - start
 
 
