@@ -267,7 +267,10 @@ def _stale(committed_dir, csv_text):
     if env_path.is_file() and readme.is_file():
         import json
 
-        expected = render_readme(path.read_text(), json.loads(env_path.read_text()))
+        models_path = committed_dir / "models.json"
+        models = json.loads(models_path.read_text()) if models_path.is_file() else None
+        expected = render_readme(path.read_text(), json.loads(env_path.read_text()),
+                                 models=models)
         if readme.read_text() != expected:
             reasons.append(f"{readme} is not what {path} renders to")
     else:

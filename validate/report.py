@@ -209,7 +209,8 @@ def _pair_table(mech, sub):
         by_q = {r.quantity: r for r in g.itertuples()}
         cells = [_cell(by_q[q]) + ("" if not np.isnan(by_q[q].tol) else " (-)")
                  if q in by_q else "" for q in quantities]
-        tols = {f"{r.tol:.0e}" for r in g.itertuples() if not np.isnan(r.tol)}
+        # the relative gates of the groups, in quantity order (a dict keeps the order)
+        tols = dict.fromkeys(f"{r.tol:.0e}" for r in g.itertuples() if not np.isnan(r.tol))
         lines.append(f"| {traj} | {a} vs {b} | " + " | ".join(cells) + f" | {', '.join(tols)} |")
     return lines
 
