@@ -228,7 +228,7 @@ def test_against_pinocchio_tree(name, traj, reference):
     analytic model returns (the four-bar's in-plane ones, every one for the RSUR).
     """
     module, ref, mech = _module(name), reference[name], _mechanism(name)
-    motion = load_motion(TRAJECTORIES / f"{traj}.toml", mech.actuated, every=20)
+    motion = load_motion(TRAJECTORIES / f"{traj}.toml", mech.actuated, every=4)
     table = module.solve(mech, motion)
     q0 = ref.configuration(ref.spec["initial_configuration"])
     samples = ref.solve(motion, q0)
@@ -332,6 +332,6 @@ def test_rssr_model_refuses_a_mechanism_without_its_lock():
     """The RSSR model holds the coupler spin by the lock: without it the motion is undetermined."""
     mech = _mechanism("rssr_spatial")
     mech.locked = ()
-    motion = load_motion(TRAJECTORIES / "rssr_spatial_revolution.toml", mech.actuated, every=500)
+    motion = load_motion(TRAJECTORIES / "rssr_spatial_revolution.toml", mech.actuated, every=100)
     with pytest.raises(InputError, match="locked_joints"):
         _module("rssr_spatial").solve(mech, motion)
