@@ -70,6 +70,18 @@ class Frame:
     acc: np.ndarray | None = None
 
 
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def cross(a, b):
+    """Cross product a x b of 3-vectors, shape (..., 3) (np.cross costs ~20 us on small ones)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim == b.ndim == 1:  # one pair: float arithmetic
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+
+
 def _skew(v):
     return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
@@ -130,7 +142,7 @@ def closure_rows(kind, fa, fb):
         rows.append(fa.rot[:, :2].T @ dj[3:])
     elif kind == "universal":
         c.append([fa.rot[:, 0] @ fb.rot[:, 1]])
-        rows.append(np.cross(fb.rot[:, 1], fa.rot[:, 0])[None] @ dj[3:])
+        rows.append(cross(fb.rot[:, 1], fa.rot[:, 0])[None] @ dj[3:])
     return np.concatenate(c), np.concatenate(rows)
 
 
@@ -147,11 +159,11 @@ def closure_drift(kind, fa, fb, qd):
         d.append(dw)
     elif kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
         u = fa.rot[:, :2].T
-        d.append(u @ dw + np.cross(om_a, u) @ (om_b - om_a))
+        d.append(u @ dw + cross(om_a, u) @ (om_b - om_a))
     elif kind == "universal":  # m = y_B x x_A
         x_a, y_b = fa.rot[:, 0], fb.rot[:, 1]
-        m_dot = np.cross(np.cross(om_b, y_b), x_a) + np.cross(y_b, np.cross(om_a, x_a))
-        d.append([np.cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
+        m_dot = cross(cross(om_b, y_b), x_a) + cross(y_b, cross(om_a, x_a))
+        d.append([cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
     return np.concatenate(d)
 
 
@@ -168,7 +180,7 @@ def wrench_map(kind, fa, fb):
     elif kind == "revolute":
         w[3:, 3:] = fa.rot[:, :2]
     elif kind == "universal":
-        w[3:, 3] = np.cross(fb.rot[:, 1], fa.rot[:, 0])
+        w[3:, 3] = cross(fb.rot[:, 1], fa.rot[:, 0])
     return w
 
 

@@ -71,6 +71,13 @@ class PinocchioMechanism(generic.MechanismModel):
                                                  pose, pin.FrameType.OP_FRAME)))
             self.frames.append(tuple(pair))
         self.data = m.createData()
+        # per closure the joints moving its A and B frames (0: the world); the velocity index
+        # of each joint 1..njoints-1; the external forces of the wrench rnea (reused)
+        self._ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
+        self._vs = np.array([m.idx_vs[i] for i in range(1, m.njoints)], dtype=int)
+        self._fext = pin.StdVec_Force()
+        for _ in range(m.njoints):
+            self._fext.append(pin.Force.Zero())
 
     # -- kinematics ------------------------------------------------------------------------
     def _frame(self, fid, acc=False):
@@ -102,19 +109,16 @@ class PinocchioMechanism(generic.MechanismModel):
         `lam`: multipliers of the closure rows; closure k's wrench W lambda_k acts on B's body
         at C_B's origin and its opposite on A's body (external forces of the second rnea).
         """
-        m, d = self.model, self.data
+        m, d, fext = self.model, self.data, self._fext
         pin.forwardKinematics(m, d, q)  # the joint placements of the wrench conversions
-        fext = [pin.Force.Zero() for _ in range(m.njoints)]
-        k = 0
-        for (_, fb), w, (ia, ib) in zip(pairs, self.wrench_maps(pairs), self.frames,
-                                        strict=True):
-            wr = w @ lam[k:k + w.shape[1]]
-            k += w.shape[1]
-            world = pin.Force(wr[:3], wr[3:] + np.cross(fb.pos, wr[:3]))  # about the origin
-            for fid, sign in ((ib, 1.0), (ia, -1.0)):
-                j = m.frames[fid].parentJoint
+        for j in range(m.njoints):
+            fext[j] = pin.Force.Zero()
+        loops = self.loop_wrenches(lam, pairs)
+        for (_, fb), wr, (ja, jb) in zip(pairs, loops, self._ends, strict=True):
+            wr[3:] += cl.cross(fb.pos, wr[:3])  # about the world origin
+            for j, w in ((jb, wr), (ja, -wr)):
                 if j:
-                    fext[j] = fext[j] + d.oMi[j].actInv(world * sign)
+                    fext[j] = fext[j] + d.oMi[j].actInv(pin.Force(w))
         if with_motion:
             pin.rnea(m, d, q, qd, qdd, fext)
         else:  # the multipliers' part alone: no motion, no gravity
@@ -122,10 +126,11 @@ class PinocchioMechanism(generic.MechanismModel):
             m.gravity.linear = np.zeros(3)
             pin.rnea(m, d, q, np.zeros(m.nv), np.zeros(m.nv), fext)
             m.gravity.linear = g
+        oMi, f = d.oMi, d.f
+        rot = np.array([oMi[i].rotation for i in range(1, m.njoints)])
+        force = np.array([f[i].vector for i in range(1, m.njoints)]).reshape(-1, 2, 3)
         out = np.empty((m.nv, 6))
-        for i in range(1, m.njoints):
-            rot = d.oMi[i].rotation
-            out[m.idx_vs[i]] = np.concatenate([rot @ d.f[i].linear, rot @ d.f[i].angular])
+        out[self._vs] = np.einsum("nij,nkj->nki", rot, force).reshape(-1, 6)
         return out
 
 
