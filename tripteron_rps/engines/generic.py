@@ -57,6 +57,8 @@ class MechanismModel:
         for j, v in mech.initial_configuration.items():
             self.q_init[idx[j]] = v
         self.q_lock = self.q_init[self.locked].copy()
+        self._lock_rows = np.zeros((len(self.locked), n))  # J rows e_j of the locks
+        self._lock_rows[np.arange(len(self.locked)), self.locked] = 1.0
         self.rows = [cl.ROWS[c.kind] for c in mech.closures]
         #: Newton's step solver: None (the minimum-norm SVD step) or `closed_loop.solve_small`
         #: (LU), which `solve_states` selects when the passive block is square and regular.
@@ -70,10 +72,8 @@ class MechanismModel:
             r, j = cl.closure_rows(c.kind, fa, fb)
             cs.append(r)
             js.append(j)
-        lock_rows = np.zeros((len(self.locked), len(q)))
-        lock_rows[np.arange(len(self.locked)), self.locked] = 1.0
         cs.append(q[self.locked] - self.q_lock)
-        js.append(lock_rows)
+        js.append(self._lock_rows)
         return np.concatenate(cs), np.concatenate(js)
 
     def drift(self, q, qd, pairs=None):

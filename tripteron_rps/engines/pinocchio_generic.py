@@ -75,28 +75,29 @@ class PinocchioMechanism(generic.MechanismModel):
         # of each joint 1..njoints-1; the external forces of the wrench rnea (reused)
         self._ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
         self._vs = np.array([m.idx_vs[i] for i in range(1, m.njoints)], dtype=int)
+        self._frame_ids = [f for pair in self.frames for f in pair]
+        self._touched = sorted({j for pair in self._ends for j in pair if j})
+        self._zero = np.zeros(m.nv)
         self._fext = pin.StdVec_Force()
         for _ in range(m.njoints):
             self._fext.append(pin.Force.Zero())
 
     # -- kinematics ------------------------------------------------------------------------
-    def _frame(self, fid, acc=False):
-        d, m = self.data, self.model
-        pose = d.oMf[fid]
-        jac = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        a = (pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED).vector
-             if acc else None)
-        return cl.Frame(pose.rotation.copy(), pose.translation.copy(), jac, a)
-
     def frame_pairs(self, q, qd=None):
         """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0)."""
         m, d = self.model, self.data
         if qd is not None:  # velocities and classical accelerations at qdd = 0
-            pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
+            pin.forwardKinematics(m, d, q, qd, self._zero)
         pin.computeJointJacobians(m, d, q)  # (also the placements)
         pin.updateFramePlacements(m, d)
-        return [(self._frame(a, qd is not None), self._frame(b, qd is not None))
-                for a, b in self.frames]
+        oMf, lwa, frames = d.oMf, pin.LOCAL_WORLD_ALIGNED, []
+        for fid in self._frame_ids:
+            pose = oMf[fid].homogeneous
+            acc = (pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector
+                   if qd is not None else None)
+            frames.append(cl.Frame(pose[:3, :3], pose[:3, 3], pin.getFrameJacobian(m, d, fid, lwa),
+                                   acc))
+        return list(zip(frames[::2], frames[1::2], strict=True))
 
     # -- dynamics ---------------------------------------------------------------------------
     def inverse_dynamics(self, q, qd, qdd):
@@ -111,7 +112,7 @@ class PinocchioMechanism(generic.MechanismModel):
         """
         m, d, fext = self.model, self.data, self._fext
         pin.forwardKinematics(m, d, q)  # the joint placements of the wrench conversions
-        for j in range(m.njoints):
+        for j in self._touched:
             fext[j] = pin.Force.Zero()
         loops = self.loop_wrenches(lam, pairs)
         for (_, fb), wr, (ja, jb) in zip(pairs, loops, self._ends, strict=True):
