@@ -167,17 +167,23 @@ def closure_drift(kind, fa, fb, qd):
     return np.concatenate(d)
 
 
+_CONSTANT_MAPS = {"3d": np.eye(6, 3), "6d": np.eye(6)}
+for _w in _CONSTANT_MAPS.values():
+    _w.flags.writeable = False
+
+
 def wrench_map(kind, fa, fb):
     """W (6, rows): the wrench of A's body on B's body, world, about C_B's origin, = W lambda.
 
     The multiplier lambda of the velocity rows J = [rows of (V_B - V_A)] is the generalized
     force J^T lambda: a wrench W lambda on B at C_B and its opposite on A (coincident origins).
+    ``3d`` and ``6d`` maps are constant (shared read-only arrays).
     """
+    if kind in _CONSTANT_MAPS:
+        return _CONSTANT_MAPS[kind]
     w = np.zeros((6, ROWS[kind]))
     w[:3, :3] = np.eye(3)
-    if kind == "6d":
-        w[3:, 3:] = np.eye(3)
-    elif kind == "revolute":
+    if kind == "revolute":
         w[3:, 3:] = fa.rot[:, :2]
     elif kind == "universal":
         w[3:, 3] = cross(fb.rot[:, 1], fa.rot[:, 0])

@@ -72,15 +72,18 @@ class PinocchioMechanism(generic.MechanismModel):
             self.frames.append(tuple(pair))
         self.data = m.createData()
         # per closure the joints moving its A and B frames (0: the world); the velocity index
-        # of each joint 1..njoints-1; the external forces of the wrench rnea (reused)
-        self._ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
+        # of each joint 1..njoints-1; _subtree[i - 1, k] = (joint i supports B's joint) -
+        # (joint i supports A's joint): the sign closure k's wrench enters joint i's subtree
+        ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
         self._vs = np.array([m.idx_vs[i] for i in range(1, m.njoints)], dtype=int)
+        self._subtree = np.zeros((m.njoints - 1, len(ends)))
+        for k, (ja, jb) in enumerate(ends):
+            for j, sign in ((jb, 1.0), (ja, -1.0)):
+                for i in (i for i in m.supports[j] if i):
+                    self._subtree[i - 1, k] += sign
         self._frame_ids = [f for pair in self.frames for f in pair]
-        self._touched = sorted({j for pair in self._ends for j in pair if j})
         self._zero = np.zeros(m.nv)
-        self._fext = pin.StdVec_Force()
-        for _ in range(m.njoints):
-            self._fext.append(pin.Force.Zero())
+        self._rnea_at = None
 
     # -- kinematics ------------------------------------------------------------------------
     def frame_pairs(self, q, qd=None):
@@ -102,37 +105,43 @@ class PinocchioMechanism(generic.MechanismModel):
     # -- dynamics ---------------------------------------------------------------------------
     def inverse_dynamics(self, q, qd, qdd):
         """The generalized forces M qdd + h (rnea, gravity included), shape (n,)."""
-        return pin.rnea(self.model, self.data, q, qd, qdd).copy()
+        tau = pin.rnea(self.model, self.data, q, qd, qdd).copy()
+        self._rnea_at = (q.copy(), qd.copy(), qdd.copy())  # what data.f now holds
+        return tau
 
     def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
         """Parent-on-child wrench of every joint (Pinocchio order), world axes, (n, 6).
 
         `lam`: multipliers of the closure rows; closure k's wrench W lambda_k acts on B's body
-        at C_B's origin and its opposite on A's body (external forces of the second rnea).
+        at C_B's origin and its opposite on A's body. The joint wrench is linear in the
+        external forces, so it is rnea's `data.f[i]` (motion and gravity, rotated to world
+        axes) minus the loop wrenches acting on joint i's subtree (moved to its origin); the
+        rnea of `inverse_dynamics` at the same state is reused.
         """
-        m, d, fext = self.model, self.data, self._fext
-        pin.forwardKinematics(m, d, q)  # the joint placements of the wrench conversions
-        for j in self._touched:
-            fext[j] = pin.Force.Zero()
-        loops = self.loop_wrenches(lam, pairs)
-        for (_, fb), wr, (ja, jb) in zip(pairs, loops, self._ends, strict=True):
-            wr[3:] += cl.cross(fb.pos, wr[:3])  # about the world origin
-            for j, w in ((jb, wr), (ja, -wr)):
-                if j:
-                    fext[j] = fext[j] + d.oMi[j].actInv(pin.Force(w))
+        m, d = self.model, self.data
         if with_motion:
-            pin.rnea(m, d, q, qd, qdd, fext)
-        else:  # the multipliers' part alone: no motion, no gravity
-            g = m.gravity.linear.copy()
-            m.gravity.linear = np.zeros(3)
-            pin.rnea(m, d, q, np.zeros(m.nv), np.zeros(m.nv), fext)
-            m.gravity.linear = g
+            at = self._rnea_at
+            if at is None or not (np.array_equal(at[0], q) and np.array_equal(at[1], qd)
+                                  and np.array_equal(at[2], qdd)):
+                self.inverse_dynamics(q, qd, qdd)
+        else:  # placements only: the multipliers' part alone
+            pin.forwardKinematics(m, d, q)
+            self._rnea_at = None
         oMi, f = d.oMi, d.f
-        rot = np.array([oMi[i].rotation for i in range(1, m.njoints)])
-        force = np.array([f[i].vector for i in range(1, m.njoints)]).reshape(-1, 2, 3)
-        out = np.empty((m.nv, 6))
-        out[self._vs] = np.einsum("nij,nkj->nki", rot, force).reshape(-1, 6)
-        return out
+        pose = np.array([oMi[i].homogeneous for i in range(1, m.njoints)])
+        out = np.zeros((m.njoints - 1, 6))
+        if with_motion:
+            force = np.array([f[i].vector for i in range(1, m.njoints)]).reshape(-1, 2, 3)
+            out[:] = np.einsum("nij,nkj->nki", pose[:, :3, :3], force).reshape(-1, 6)
+        if pairs:
+            loops = self.loop_wrenches(lam, pairs)
+            loops[:, 3:] += cl.cross(np.array([fb.pos for _, fb in pairs]), loops[:, :3])
+            sub = np.dot(self._subtree, loops)  # world origin, per joint's subtree
+            out[:, :3] -= sub[:, :3]
+            out[:, 3:] -= sub[:, 3:] - cl.cross(pose[:, :3, 3], sub[:, :3])
+        result = np.empty_like(out)
+        result[self._vs] = out
+        return result
 
 
 def solve_states(mech, traj, fast=True):
