@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
@@ -53,9 +54,8 @@ class ClosedLoopError(ValueError):
     """A closed-loop solve that has no unique, consistent answer (message for the user)."""
 
 
-@dataclass(frozen=True)
-class Frame:
-    """One closure frame at one sample (world axes).
+class Frame(NamedTuple):
+    """One closure frame at one sample (world axes; a named tuple: cheap to create).
 
     Attributes:
         rot: Frame axes in world (columns), shape (3, 3).
@@ -83,27 +83,38 @@ def cross(a, b):
 
 
 def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    x, y, z = v.tolist()
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def _jlog_inv(r):
-    """Inverse right Jacobian of SO(3) at rotation vector r: d log(R)/dt = J^-1 omega_local."""
-    th = math.sqrt(r @ r)
-    k = _skew(r)
-    if th < 1e-6:
-        return np.eye(3) + 0.5 * k + k @ k / 12.0
-    return np.eye(3) + 0.5 * k + (1.0 / th**2 - (1.0 + math.cos(th)) /
-                                  (2.0 * th * math.sin(th))) * (k @ k)
+    """Inverse right Jacobian of SO(3) at rotation vector r: d log(R)/dt = J^-1 omega_local.
+
+    J^-1 = I + K/2 + g(th) K^2, K = [r]x, K^2 = r r^T - th^2 I (float arithmetic: this runs
+    per closure and Newton step).
+    """
+    x, y, z = r.tolist()
+    th2 = x * x + y * y + z * z
+    th = math.sqrt(th2)
+    g = 1.0 / 12.0 if th < 1e-6 else \
+        1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    d = 1.0 - g * th2
+    return np.array([[d + g * x * x, g * x * y - 0.5 * z, g * x * z + 0.5 * y],
+                     [g * x * y + 0.5 * z, d + g * y * y, g * y * z - 0.5 * x],
+                     [g * x * z - 0.5 * y, g * y * z + 0.5 * x, d + g * z * z]])
 
 
 def log3(rot):
     """Rotation vector r of a rotation matrix (|r| in [0, pi], exp([r]x) = rot)."""
-    v = 0.5 * np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
-    s = math.sqrt(v @ v)
-    c = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+    vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
     angle = math.atan2(s, c)
     if c > -0.99:  # away from the half turn: r = angle v / sin(angle) (-> v at angle -> 0)
-        return v * (angle / s if s > 1e-300 else 1.0)
+        f = angle / s if s > 1e-300 else 1.0
+        return np.array([vx * f, vy * f, vz * f])
+    v = np.array([vx, vy, vz])
     b = 0.5 * (rot + rot.T) - c * np.eye(3)  # = (1 - c) a a^T for the unit axis a
     i = int(np.argmax(np.diag(b)))
     axis = b[:, i] / math.sqrt(b[i, i] * (1.0 - c))
