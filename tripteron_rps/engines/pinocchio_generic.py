@@ -83,30 +83,42 @@ class PinocchioMechanism(generic.MechanismModel):
                     self._subtree[i - 1, k] += sign
         self._frame_ids = [f for pair in self.frames for f in pair]
         self._zero = np.zeros(m.nv)
-        self._rnea_at = None
+        self._rnea_at = None  # (q, qd, qdd) of the last rnea (what data.f holds)
+        self._frames_at = None  # (q, frames) of the last frame_pairs
 
     # -- kinematics ------------------------------------------------------------------------
     def frame_pairs(self, q, qd=None):
-        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0)."""
+        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0).
+
+        Poses and Jacobians at the q of the previous call are reused (Newton's last
+        evaluation is the drift's configuration): then only the accelerations are computed.
+        """
         m, d = self.model, self.data
+        lwa = pin.LOCAL_WORLD_ALIGNED
         if qd is not None:  # velocities and classical accelerations at qdd = 0
             pin.forwardKinematics(m, d, q, qd, self._zero)
-        pin.computeJointJacobians(m, d, q)  # (also the placements)
-        pin.updateFramePlacements(m, d)
-        oMf, lwa, frames = d.oMf, pin.LOCAL_WORLD_ALIGNED, []
-        for fid in self._frame_ids:
-            pose = oMf[fid].homogeneous
-            acc = (pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector
-                   if qd is not None else None)
-            frames.append(cl.Frame(pose[:3, :3], pose[:3, 3], pin.getFrameJacobian(m, d, fid, lwa),
-                                   acc))
+        last = self._frames_at
+        if last is not None and np.array_equal(last[0], q):
+            frames = last[1]
+        else:
+            pin.computeJointJacobians(m, d, q)  # (also the placements)
+            pin.updateFramePlacements(m, d)
+            oMf, frames = d.oMf, []
+            for fid in self._frame_ids:
+                pose = oMf[fid].homogeneous
+                frames.append(cl.Frame(pose[:3, :3], pose[:3, 3],
+                                       pin.getFrameJacobian(m, d, fid, lwa)))
+            self._frames_at = (q.copy(), frames)
+        if qd is not None:
+            frames = [f._replace(acc=pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector)
+                      for f, fid in zip(frames, self._frame_ids, strict=True)]
         return list(zip(frames[::2], frames[1::2], strict=True))
 
     # -- dynamics ---------------------------------------------------------------------------
     def inverse_dynamics(self, q, qd, qdd):
         """The generalized forces M qdd + h (rnea, gravity included), shape (n,)."""
         tau = pin.rnea(self.model, self.data, q, qd, qdd).copy()
-        self._rnea_at = (q.copy(), qd.copy(), qdd.copy())  # what data.f now holds
+        self._rnea_at = np.concatenate([q, qd, qdd])  # what data.f now holds
         return tau
 
     def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
@@ -120,9 +132,8 @@ class PinocchioMechanism(generic.MechanismModel):
         """
         m, d = self.model, self.data
         if with_motion:
-            at = self._rnea_at
-            if at is None or not (np.array_equal(at[0], q) and np.array_equal(at[1], qd)
-                                  and np.array_equal(at[2], qdd)):
+            if self._rnea_at is None or \
+                    not np.array_equal(self._rnea_at, np.concatenate([q, qd, qdd])):
                 self.inverse_dynamics(q, qd, qdd)
         else:  # placements only: the multipliers' part alone
             pin.forwardKinematics(m, d, q)
