@@ -109,3 +109,41 @@ def test_newton_with_redundant_rows_and_idle_directions():
     assert res.residual_max <= 1e-12 and res.q[1] == pytest.approx(0.25)
     null = cl.idle_directions(res.jac[:, [1, 2]])
     assert cl.moving_joints(null[:, 0], ["q2", "q3"]) == ["q3"]
+
+
+def test_lu_fast_path_equals_the_minimum_norm_path():
+    """A square, regular passive block: `PassiveLU` rates and forces equal the SVD ones
+    (round-off: cond ~10 times 1e-16)."""
+    rng = np.random.default_rng(3)
+    n, act = 5, np.array([0, 3])
+    free = np.array([1, 2, 4])
+    jac = rng.normal(size=(3, n))
+    sel = np.zeros((n, 2))
+    sel[act, [0, 1]] = 1.0
+    lu = cl.PassiveLU(jac[:, free])
+    qd_a, bias, b = rng.normal(size=2), rng.normal(size=3), rng.normal(size=n)
+    np.testing.assert_allclose(cl.rates(jac, act, free, qd_a, bias=bias, lu=lu),
+                               cl.rates(jac, act, free, qd_a, bias=bias), atol=1e-13)
+    fast, slow = cl.solve_forces(sel, jac, b, lu=lu), cl.solve_forces(sel, jac, b)
+    np.testing.assert_allclose(fast.tau, slow.tau, atol=1e-13)
+    np.testing.assert_allclose(fast.lam, slow.lam, atol=1e-13)
+    with pytest.raises(cl.ClosedLoopError, match="singular"):
+        cl.PassiveLU(np.zeros((3, 3)))
+
+
+def test_batched_singularity_measure_names_the_first_singular_sample():
+    """The batched measure equals the per-block one; the fast path's check after the loop
+    reports the first block below SINGULAR_RTOL (a non-finite later block does not mask it)."""
+    from tripteron_rps.engines import generic
+    from tripteron_rps.errors import WorkspaceError
+
+    rng = np.random.default_rng(4)
+    blocks = rng.normal(size=(6, 4, 4))
+    np.testing.assert_allclose(cl.singularity_measure(blocks),
+                               [cl.singularity_measure(b) for b in blocks], rtol=1e-14)
+    blocks[2, :, 0] = blocks[2, :, 1]  # two equal columns: singular
+    blocks[4] = np.nan
+    with pytest.raises(WorkspaceError) as err:
+        generic._require_regular_along(blocks, np.arange(6) * 0.1)
+    assert err.value.t == pytest.approx(0.2) and "singular pose" in str(err.value)
+    generic._require_regular_along(blocks[:2], np.arange(2) * 0.1)  # regular: no error
