@@ -227,11 +227,13 @@ class MinNorm:
         return bool(np.all(self.residual <= CONSISTENCY_RTOL * self.scale))
 
 
-def min_norm(a, b, rtol=RANK_RTOL):
+def min_norm(a, b, rtol=RANK_RTOL, svd=None):
     """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual.
 
     `a` (m, n) and `b` (m,), or a batch: `a` (N, m, n), `b` (N, m); a batch must have one
-    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays).
+    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays). `svd`: A's
+    ``np.linalg.svd(a)`` when the caller has it (one factorization for several right-hand
+    sides: the velocity and the acceleration).
 
     Raises:
         ClosedLoopError: the rank changes within a batch.
@@ -243,6 +245,8 @@ def min_norm(a, b, rtol=RANK_RTOL):
         u, s, vt = np.zeros((n, m, m)), np.zeros((n, 0)), np.broadcast_to(np.eye(k), (n, k, k))
         for i in range(n):
             u[i] = np.eye(m)
+    elif svd is not None:
+        u, s, vt = svd if batch else (x[None] for x in svd)
     else:
         u, s, vt = np.linalg.svd(a)
     ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
@@ -359,12 +363,13 @@ class PassiveLU:
         return _dgetrs(self.lu, self.piv, b, trans=1 if transposed else 0)[0]
 
 
-def rates(jac, active, free, rate_active, bias=None, lu=None):
+def rates(jac, active, free, rate_active, bias=None, lu=None, svd=None):
     """Rates x with x[active] given and J x + bias = 0 (min-norm over `free`).
 
     Velocity: ``rates(J, a, p, qd_a)``; acceleration: ``rates(J, a, p, qdd_a, bias=drift)``.
     `lu`: the `PassiveLU` of J[:, free] where it is square and regular (the fast path: no
-    rank or consistency test to make), else None (the minimum-norm step).
+    rank or consistency test to make), else None (the minimum-norm step; `svd`: the block's
+    ``np.linalg.svd`` if known, see `min_norm`).
 
     Raises:
         ClosedLoopError: the rows disagree (no consistent solution) or the free block has a
@@ -378,7 +383,7 @@ def rates(jac, active, free, rate_active, bias=None, lu=None):
     if lu is not None:
         x[free] = lu.solve(rhs)
         return x
-    sol = min_norm(jac[:, free], rhs)
+    sol = min_norm(jac[:, free], rhs, svd=svd)
     if sol.rank < len(free):
         raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
                               f"constraint Jacobian has rank {sol.rank} < {len(free)}")
@@ -389,10 +394,10 @@ def rates(jac, active, free, rate_active, bias=None, lu=None):
     return x
 
 
-def singularity_measure(jac_passive):
+def singularity_measure(jac_passive, s=None):
     """The passive block's smallest singular value over its largest (0: singular or idle).
 
-    One block (m, p) -> float, or a batch (N, m, p) -> (N,).
+    One block (m, p) -> float, or a batch (N, m, p) -> (N,); `s`: its singular values if known.
     """
     batch = jac_passive.ndim == 3
     jp = jac_passive if batch else jac_passive[None]
@@ -401,7 +406,7 @@ def singularity_measure(jac_passive):
     elif jp.shape[1] < jp.shape[2]:
         out = np.zeros(len(jp))
     else:
-        s = np.linalg.svd(jp, compute_uv=False)
+        s = np.linalg.svd(jp, compute_uv=False) if s is None else (s if batch else s[None])
         out = np.where(s[:, 0] > 0, s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0), 0.0)
     return out if batch else float(out[0])
 

@@ -131,16 +131,18 @@ class MechanismModel:
         """
         if jac is None:
             _, jac = self.constraints(q)
-        measure = None
-        if not lu:
-            measure = cl.singularity_measure(jac[:, self.free])
+        measure = svd = None
+        jp = jac[:, self.free]
+        if not lu:  # one SVD: the measure and both rates
+            svd = np.linalg.svd(jp) if jp.size else None
+            measure = cl.singularity_measure(jp, s=None if svd is None else svd[1])
             _require_regular(measure, t)
         try:
-            factor = cl.PassiveLU(jac[:, self.free]) if lu else None
-            qd = cl.rates(jac, self.act, self.free, qd_act, lu=factor)
+            factor = cl.PassiveLU(jp) if lu else None
+            qd = cl.rates(jac, self.act, self.free, qd_act, lu=factor, svd=svd)
             pairs = self.frame_pairs(q, qd)
             qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(q, qd, pairs),
-                           lu=factor)
+                           lu=factor, svd=svd)
             sol = cl.solve_forces(self.selection, jac, self.inverse_dynamics(q, qd, qdd),
                                   lu=factor)
         except cl.ClosedLoopError as exc:
