@@ -157,18 +157,23 @@ def closure_rows(kind, fa, fb):
     return np.concatenate(c), np.concatenate(rows)
 
 
+_CONSTANT_MAPS = {"3d": np.eye(6, 3), "6d": np.eye(6)}
+for _w in _CONSTANT_MAPS.values():
+    _w.flags.writeable = False
+
+
 def closure_drift(kind, fa, fb, qd):
     """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`).
 
     The velocity rows are the table's (``6d``: V_B - V_A, which equals `closure_rows`' exact
     Jacobian where the closure holds).
     """
+    if kind in _CONSTANT_MAPS:  # 3d, 6d: the classical accelerations' difference
+        return fb.acc[:ROWS[kind]] - fa.acc[:ROWS[kind]]
     d = [fb.acc[:3] - fa.acc[:3]]
     dw = fb.acc[3:] - fa.acc[3:]  # alpha_B - alpha_A at qdd = 0
     om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd
-    if kind == "6d":
-        d.append(dw)
-    elif kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
+    if kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
         u = fa.rot[:, :2].T
         d.append(u @ dw + cross(om_a, u) @ (om_b - om_a))
     elif kind == "universal":  # m = y_B x x_A
@@ -176,11 +181,6 @@ def closure_drift(kind, fa, fb, qd):
         m_dot = cross(cross(om_b, y_b), x_a) + cross(y_b, cross(om_a, x_a))
         d.append([cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
     return np.concatenate(d)
-
-
-_CONSTANT_MAPS = {"3d": np.eye(6, 3), "6d": np.eye(6)}
-for _w in _CONSTANT_MAPS.values():
-    _w.flags.writeable = False
 
 
 def wrench_map(kind, fa, fb):
