@@ -33,29 +33,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
-from scipy.linalg.lapack import dgesv as _dgesv
-from scipy.linalg.lapack import dgetrf as _dgetrf
-from scipy.linalg.lapack import dgetrs as _dgetrs
+
+from .solvers import (  # noqa: F401  (re-exported: the core's linear algebra)
+    CONSISTENCY_RTOL,
+    RANK_RTOL,
+    ClosedLoopError,
+    MinNorm,
+    PassiveLU,
+    min_norm,
+    solve_small,
+)
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
-#: Relative singular-value threshold of every rank decision [-].
-RANK_RTOL = 1e-9
-#: Consistency gate: |A x - b| <= CONSISTENCY_RTOL * max(|b|, |A| |x|) (round-off of the solve).
-CONSISTENCY_RTOL = 1e-9
 #: Singularity: the passive block's s_min / s_max below this is a singular pose [-].
 SINGULAR_RTOL = 1e-7
 
 
-class ClosedLoopError(ValueError):
-    """A closed-loop solve that has no unique, consistent answer (message for the user)."""
-
-
-@dataclass(frozen=True)
-class Frame:
-    """One closure frame at one sample (world axes).
+class Frame(NamedTuple):
+    """One closure frame at one sample (world axes; a named tuple: cheap to create).
 
     Attributes:
         rot: Frame axes in world (columns), shape (3, 3).
@@ -70,28 +69,51 @@ class Frame:
     acc: np.ndarray | None = None
 
 
+_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
+
+
+def cross(a, b):
+    """Cross product a x b of 3-vectors, shape (..., 3) (np.cross costs ~20 us on small ones)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    if a.ndim == b.ndim == 1:  # one pair: float arithmetic
+        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
+        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
+    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+
+
 def _skew(v):
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+    x, y, z = v.tolist()
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
 
 
 def _jlog_inv(r):
-    """Inverse right Jacobian of SO(3) at rotation vector r: d log(R)/dt = J^-1 omega_local."""
-    th = math.sqrt(r @ r)
-    k = _skew(r)
-    if th < 1e-6:
-        return np.eye(3) + 0.5 * k + k @ k / 12.0
-    return np.eye(3) + 0.5 * k + (1.0 / th**2 - (1.0 + math.cos(th)) /
-                                  (2.0 * th * math.sin(th))) * (k @ k)
+    """Inverse right Jacobian of SO(3) at rotation vector r: d log(R)/dt = J^-1 omega_local.
+
+    J^-1 = I + K/2 + g(th) K^2, K = [r]x, K^2 = r r^T - th^2 I (float arithmetic: this runs
+    per closure and Newton step).
+    """
+    x, y, z = r.tolist()
+    th2 = x * x + y * y + z * z
+    th = math.sqrt(th2)
+    g = 1.0 / 12.0 if th < 1e-6 else \
+        1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
+    d = 1.0 - g * th2
+    return np.array([[d + g * x * x, g * x * y - 0.5 * z, g * x * z + 0.5 * y],
+                     [g * x * y + 0.5 * z, d + g * y * y, g * y * z - 0.5 * x],
+                     [g * x * z - 0.5 * y, g * y * z + 0.5 * x, d + g * z * z]])
 
 
 def log3(rot):
     """Rotation vector r of a rotation matrix (|r| in [0, pi], exp([r]x) = rot)."""
-    v = 0.5 * np.array([rot[2, 1] - rot[1, 2], rot[0, 2] - rot[2, 0], rot[1, 0] - rot[0, 1]])
-    s = math.sqrt(v @ v)
-    c = 0.5 * (rot[0, 0] + rot[1, 1] + rot[2, 2] - 1.0)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
+    vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
+    s = math.sqrt(vx * vx + vy * vy + vz * vz)
+    c = 0.5 * (r00 + r11 + r22 - 1.0)
     angle = math.atan2(s, c)
     if c > -0.99:  # away from the half turn: r = angle v / sin(angle) (-> v at angle -> 0)
-        return v * (angle / s if s > 1e-300 else 1.0)
+        f = angle / s if s > 1e-300 else 1.0
+        return np.array([vx * f, vy * f, vz * f])
+    v = np.array([vx, vy, vz])
     b = 0.5 * (rot + rot.T) - c * np.eye(3)  # = (1 - c) a a^T for the unit axis a
     i = int(np.argmax(np.diag(b)))
     axis = b[:, i] / math.sqrt(b[i, i] * (1.0 - c))
@@ -130,8 +152,13 @@ def closure_rows(kind, fa, fb):
         rows.append(fa.rot[:, :2].T @ dj[3:])
     elif kind == "universal":
         c.append([fa.rot[:, 0] @ fb.rot[:, 1]])
-        rows.append(np.cross(fb.rot[:, 1], fa.rot[:, 0])[None] @ dj[3:])
+        rows.append(cross(fb.rot[:, 1], fa.rot[:, 0])[None] @ dj[3:])
     return np.concatenate(c), np.concatenate(rows)
+
+
+_CONSTANT_MAPS = {"3d": np.eye(6, 3), "6d": np.eye(6)}
+for _w in _CONSTANT_MAPS.values():
+    _w.flags.writeable = False
 
 
 def closure_drift(kind, fa, fb, qd):
@@ -140,18 +167,18 @@ def closure_drift(kind, fa, fb, qd):
     The velocity rows are the table's (``6d``: V_B - V_A, which equals `closure_rows`' exact
     Jacobian where the closure holds).
     """
+    if kind in _CONSTANT_MAPS:  # 3d, 6d: the classical accelerations' difference
+        return fb.acc[:ROWS[kind]] - fa.acc[:ROWS[kind]]
     d = [fb.acc[:3] - fa.acc[:3]]
     dw = fb.acc[3:] - fa.acc[3:]  # alpha_B - alpha_A at qdd = 0
     om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd
-    if kind == "6d":
-        d.append(dw)
-    elif kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
+    if kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
         u = fa.rot[:, :2].T
-        d.append(u @ dw + np.cross(om_a, u) @ (om_b - om_a))
+        d.append(u @ dw + cross(om_a, u) @ (om_b - om_a))
     elif kind == "universal":  # m = y_B x x_A
         x_a, y_b = fa.rot[:, 0], fb.rot[:, 1]
-        m_dot = np.cross(np.cross(om_b, y_b), x_a) + np.cross(y_b, np.cross(om_a, x_a))
-        d.append([np.cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
+        m_dot = cross(cross(om_b, y_b), x_a) + cross(y_b, cross(om_a, x_a))
+        d.append([cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
     return np.concatenate(d)
 
 
@@ -160,91 +187,17 @@ def wrench_map(kind, fa, fb):
 
     The multiplier lambda of the velocity rows J = [rows of (V_B - V_A)] is the generalized
     force J^T lambda: a wrench W lambda on B at C_B and its opposite on A (coincident origins).
+    ``3d`` and ``6d`` maps are constant (shared read-only arrays).
     """
+    if kind in _CONSTANT_MAPS:
+        return _CONSTANT_MAPS[kind]
     w = np.zeros((6, ROWS[kind]))
     w[:3, :3] = np.eye(3)
-    if kind == "6d":
-        w[3:, 3:] = np.eye(3)
-    elif kind == "revolute":
+    if kind == "revolute":
         w[3:, 3:] = fa.rot[:, :2]
     elif kind == "universal":
-        w[3:, 3] = np.cross(fb.rot[:, 1], fa.rot[:, 0])
+        w[3:, 3] = cross(fb.rot[:, 1], fa.rot[:, 0])
     return w
-
-
-@dataclass
-class MinNorm:
-    """Minimum-norm solution of A x = b (`min_norm`).
-
-    Attributes:
-        x: Solution, shape (n_x,).
-        rank: Numerical rank (singular values above RANK_RTOL * s_max).
-        s: Singular values of A, descending.
-        null: Orthonormal basis of the null space of A, shape (n_x, n_x - rank).
-        residual: |A x - b|.
-        scale: max(|b|, |A| |x|), the size round-off is relative to.
-    """
-
-    x: np.ndarray
-    rank: int
-    s: np.ndarray
-    null: np.ndarray
-    residual: float
-    scale: float
-
-    @property
-    def consistent(self):
-        """True when A x = b holds to round-off (redundant rows that agree), every sample."""
-        return bool(np.all(self.residual <= CONSISTENCY_RTOL * self.scale))
-
-
-def min_norm(a, b, rtol=RANK_RTOL):
-    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual.
-
-    `a` (m, n) and `b` (m,), or a batch: `a` (N, m, n), `b` (N, m); a batch must have one
-    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays).
-
-    Raises:
-        ClosedLoopError: the rank changes within a batch.
-    """
-    batch = a.ndim == 3
-    a, b = (a, b) if batch else (a[None], b[None])
-    if a.shape[1] == 0 or a.shape[2] == 0:  # no rows or no unknowns: x = 0
-        n, m, k = a.shape
-        u, s, vt = np.zeros((n, m, m)), np.zeros((n, 0)), np.broadcast_to(np.eye(k), (n, k, k))
-        for i in range(n):
-            u[i] = np.eye(m)
-    else:
-        u, s, vt = np.linalg.svd(a)
-    ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
-    if np.any(ranks != ranks[0]):
-        raise ClosedLoopError(f"the rank changes along the samples: {sorted(set(ranks))}")
-    rank = int(ranks[0])
-    coef = np.einsum("nir,ni->nr", u[:, :, :rank], b) / s[:, :rank]
-    x = np.einsum("nrj,nr->nj", vt[:, :rank], coef)
-    residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
-    scale = np.maximum(np.linalg.norm(b, axis=1),
-                       (s[:, 0] if s.shape[1] else 0.0) * np.linalg.norm(x, axis=1))
-    null = vt[:, rank:].transpose(0, 2, 1)
-    if batch:
-        return MinNorm(x, rank, s, null, residual, scale)
-    return MinNorm(x[0], rank, s[0], null[0], float(residual[0]), float(scale[0]))
-
-
-def solve_small(a, b):
-    """Solve a x = b by LU (square) or the normal equations (tall, consistent, full rank).
-
-    LAPACK ``dgesv`` called directly (numpy's `solve` costs ~10 us per small system in its
-    Python checks, dgesv ~1.3 us: this runs once per Newton step). cond(a)^2 stays small for
-    these mechanisms; a singular system falls back to least squares.
-    """
-    if a.shape[0] == a.shape[1]:
-        x, info = _dgesv(a, b)[2:]
-    else:
-        x, info = _dgesv(np.dot(a.T, a), np.dot(a.T, b))[2:]
-    if info == 0:
-        return x
-    return np.linalg.lstsq(a, b, rcond=None)[0]
 
 
 @dataclass
@@ -305,37 +258,13 @@ def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrat
     return best
 
 
-class PassiveLU:
-    """LU factors of a square, regular passive block J[:, free] (the fast path).
-
-    One factorization per sample serves `rates` (velocity, acceleration) and `solve_forces`
-    (the multipliers); LAPACK ``dgetrf``/``dgetrs`` called directly (~1 us each).
-
-    Raises:
-        ClosedLoopError: the block is exactly singular.
-    """
-
-    def __init__(self, jac_passive):
-        self.size = jac_passive.shape[1]
-        if self.size == 0:  # no passive coordinate
-            return
-        self.lu, self.piv, info = _dgetrf(jac_passive)
-        if info != 0:
-            raise ClosedLoopError("the passive block of the constraint Jacobian is singular")
-
-    def solve(self, b, transposed=False):
-        """The solution x of J_p x = b (or of J_p^T x = b when `transposed`)."""
-        if self.size == 0:
-            return np.zeros(0)
-        return _dgetrs(self.lu, self.piv, b, trans=1 if transposed else 0)[0]
-
-
-def rates(jac, active, free, rate_active, bias=None, lu=None):
+def rates(jac, active, free, rate_active, bias=None, lu=None, svd=None):
     """Rates x with x[active] given and J x + bias = 0 (min-norm over `free`).
 
     Velocity: ``rates(J, a, p, qd_a)``; acceleration: ``rates(J, a, p, qdd_a, bias=drift)``.
     `lu`: the `PassiveLU` of J[:, free] where it is square and regular (the fast path: no
-    rank or consistency test to make), else None (the minimum-norm step).
+    rank or consistency test to make), else None (the minimum-norm step; `svd`: the block's
+    ``np.linalg.svd`` if known, see `min_norm`).
 
     Raises:
         ClosedLoopError: the rows disagree (no consistent solution) or the free block has a
@@ -349,7 +278,7 @@ def rates(jac, active, free, rate_active, bias=None, lu=None):
     if lu is not None:
         x[free] = lu.solve(rhs)
         return x
-    sol = min_norm(jac[:, free], rhs)
+    sol = min_norm(jac[:, free], rhs, svd=svd)
     if sol.rank < len(free):
         raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
                               f"constraint Jacobian has rank {sol.rank} < {len(free)}")
@@ -360,10 +289,10 @@ def rates(jac, active, free, rate_active, bias=None, lu=None):
     return x
 
 
-def singularity_measure(jac_passive):
+def singularity_measure(jac_passive, s=None):
     """The passive block's smallest singular value over its largest (0: singular or idle).
 
-    One block (m, p) -> float, or a batch (N, m, p) -> (N,).
+    One block (m, p) -> float, or a batch (N, m, p) -> (N,); `s`: its singular values if known.
     """
     batch = jac_passive.ndim == 3
     jp = jac_passive if batch else jac_passive[None]
@@ -372,7 +301,7 @@ def singularity_measure(jac_passive):
     elif jp.shape[1] < jp.shape[2]:
         out = np.zeros(len(jp))
     else:
-        s = np.linalg.svd(jp, compute_uv=False)
+        s = np.linalg.svd(jp, compute_uv=False) if s is None else (s if batch else s[None])
         out = np.where(s[:, 0] > 0, s[:, -1] / np.where(s[:, 0] > 0, s[:, 0], 1.0), 0.0)
     return out if batch else float(out[0])
 

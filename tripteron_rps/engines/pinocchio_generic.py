@@ -71,62 +71,88 @@ class PinocchioMechanism(generic.MechanismModel):
                                                  pose, pin.FrameType.OP_FRAME)))
             self.frames.append(tuple(pair))
         self.data = m.createData()
+        # per closure the joints moving its A and B frames (0: the world); the velocity index
+        # of each joint 1..njoints-1; _subtree[i - 1, k] = (joint i supports B's joint) -
+        # (joint i supports A's joint): the sign closure k's wrench enters joint i's subtree
+        ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
+        self._vs = np.array([m.idx_vs[i] for i in range(1, m.njoints)], dtype=int)
+        self._subtree = np.zeros((m.njoints - 1, len(ends)))
+        for k, (ja, jb) in enumerate(ends):
+            for j, sign in ((jb, 1.0), (ja, -1.0)):
+                for i in (i for i in m.supports[j] if i):
+                    self._subtree[i - 1, k] += sign
+        self._frame_ids = [f for pair in self.frames for f in pair]
+        self._zero = np.zeros(m.nv)
+        self._rnea_at = None  # (q, qd, qdd) of the last rnea (what data.f holds)
+        self._frames_at = None  # (q, frames) of the last frame_pairs
 
     # -- kinematics ------------------------------------------------------------------------
-    def _frame(self, fid, acc=False):
-        d, m = self.data, self.model
-        pose = d.oMf[fid]
-        jac = pin.getFrameJacobian(m, d, fid, pin.LOCAL_WORLD_ALIGNED)
-        a = (pin.getFrameClassicalAcceleration(m, d, fid, pin.LOCAL_WORLD_ALIGNED).vector
-             if acc else None)
-        return cl.Frame(pose.rotation.copy(), pose.translation.copy(), jac, a)
-
     def frame_pairs(self, q, qd=None):
-        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0)."""
+        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0).
+
+        Poses and Jacobians at the q of the previous call are reused (Newton's last
+        evaluation is the drift's configuration): then only the accelerations are computed.
+        """
         m, d = self.model, self.data
+        lwa = pin.LOCAL_WORLD_ALIGNED
         if qd is not None:  # velocities and classical accelerations at qdd = 0
-            pin.forwardKinematics(m, d, q, qd, np.zeros(m.nv))
-        pin.computeJointJacobians(m, d, q)  # (also the placements)
-        pin.updateFramePlacements(m, d)
-        return [(self._frame(a, qd is not None), self._frame(b, qd is not None))
-                for a, b in self.frames]
+            pin.forwardKinematics(m, d, q, qd, self._zero)
+        last = self._frames_at
+        if last is not None and np.array_equal(last[0], q):
+            frames = last[1]
+        else:
+            pin.computeJointJacobians(m, d, q)  # (also the placements)
+            pin.updateFramePlacements(m, d)
+            oMf, frames = d.oMf, []
+            for fid in self._frame_ids:
+                pose = oMf[fid].homogeneous
+                frames.append(cl.Frame(pose[:3, :3], pose[:3, 3],
+                                       pin.getFrameJacobian(m, d, fid, lwa)))
+            self._frames_at = (q.copy(), frames)
+        if qd is not None:
+            frames = [f._replace(acc=pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector)
+                      for f, fid in zip(frames, self._frame_ids, strict=True)]
+        return list(zip(frames[::2], frames[1::2], strict=True))
 
     # -- dynamics ---------------------------------------------------------------------------
     def inverse_dynamics(self, q, qd, qdd):
         """The generalized forces M qdd + h (rnea, gravity included), shape (n,)."""
-        return pin.rnea(self.model, self.data, q, qd, qdd).copy()
+        tau = pin.rnea(self.model, self.data, q, qd, qdd).copy()
+        self._rnea_at = np.concatenate([q, qd, qdd])  # what data.f now holds
+        return tau
 
     def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
         """Parent-on-child wrench of every joint (Pinocchio order), world axes, (n, 6).
 
         `lam`: multipliers of the closure rows; closure k's wrench W lambda_k acts on B's body
-        at C_B's origin and its opposite on A's body (external forces of the second rnea).
+        at C_B's origin and its opposite on A's body. The joint wrench is linear in the
+        external forces, so it is rnea's `data.f[i]` (motion and gravity, rotated to world
+        axes) minus the loop wrenches acting on joint i's subtree (moved to its origin); the
+        rnea of `inverse_dynamics` at the same state is reused.
         """
         m, d = self.model, self.data
-        pin.forwardKinematics(m, d, q)  # the joint placements of the wrench conversions
-        fext = [pin.Force.Zero() for _ in range(m.njoints)]
-        k = 0
-        for (_, fb), w, (ia, ib) in zip(pairs, self.wrench_maps(pairs), self.frames,
-                                        strict=True):
-            wr = w @ lam[k:k + w.shape[1]]
-            k += w.shape[1]
-            world = pin.Force(wr[:3], wr[3:] + np.cross(fb.pos, wr[:3]))  # about the origin
-            for fid, sign in ((ib, 1.0), (ia, -1.0)):
-                j = m.frames[fid].parentJoint
-                if j:
-                    fext[j] = fext[j] + d.oMi[j].actInv(world * sign)
         if with_motion:
-            pin.rnea(m, d, q, qd, qdd, fext)
-        else:  # the multipliers' part alone: no motion, no gravity
-            g = m.gravity.linear.copy()
-            m.gravity.linear = np.zeros(3)
-            pin.rnea(m, d, q, np.zeros(m.nv), np.zeros(m.nv), fext)
-            m.gravity.linear = g
-        out = np.empty((m.nv, 6))
-        for i in range(1, m.njoints):
-            rot = d.oMi[i].rotation
-            out[m.idx_vs[i]] = np.concatenate([rot @ d.f[i].linear, rot @ d.f[i].angular])
-        return out
+            if self._rnea_at is None or \
+                    not np.array_equal(self._rnea_at, np.concatenate([q, qd, qdd])):
+                self.inverse_dynamics(q, qd, qdd)
+        else:  # placements only: the multipliers' part alone
+            pin.forwardKinematics(m, d, q)
+            self._rnea_at = None
+        oMi, f = d.oMi, d.f
+        pose = np.array([oMi[i].homogeneous for i in range(1, m.njoints)])
+        out = np.zeros((m.njoints - 1, 6))
+        if with_motion:
+            force = np.array([f[i].vector for i in range(1, m.njoints)]).reshape(-1, 2, 3)
+            out[:] = np.einsum("nij,nkj->nki", pose[:, :3, :3], force).reshape(-1, 6)
+        if pairs:
+            loops = self.loop_wrenches(lam, pairs)
+            loops[:, 3:] += cl.cross(np.array([fb.pos for _, fb in pairs]), loops[:, :3])
+            sub = np.dot(self._subtree, loops)  # world origin, per joint's subtree
+            out[:, :3] -= sub[:, :3]
+            out[:, 3:] -= sub[:, 3:] - cl.cross(pose[:, :3, 3], sub[:, :3])
+        result = np.empty_like(out)
+        result[self._vs] = out
+        return result
 
 
 def solve_states(mech, traj, fast=True):
