@@ -26,7 +26,7 @@ from tripteron_rps.engines import pinocchio_forward, rk4
 from validate import checks
 from validate.gates import load_tiers
 from validate.report import render_readme, results_csv, results_frame
-from validate.runner import drift_part, left_out
+from validate.runner import drift_part, left_out, replay_refine, replay_windows
 
 EQ71 = """mechanism = "tripteron"
 [time]
@@ -92,7 +92,7 @@ def _csv(path, traj, derivatives=True):
 
 
 def test_a_csv_with_derivatives_on_a_uniform_grid_is_replayed_like_its_toml(tmp_path):
-    toml = _eq71(tmp_path, 0.6, 0.004)
+    toml = _eq71(tmp_path, 0.6, 0.002)  # RK4 step 2 ms = RK4_STEP_MAX: no refinement
     fine = load_trajectory(toml, refine=2)
     csv = _csv(tmp_path / "eq71_samples.csv", fine)
     assert left_out(load_trajectory(csv)) is None
@@ -131,3 +131,15 @@ def test_a_replay_shared_among_processes_gives_the_same_windows(tmp_path):
     parts = [drift_part(path, {}, "pinocchio", (0, 2)), drift_part(path, {}, "pinocchio", (2, 4))]
     assert whole.shape == (4,)
     np.testing.assert_allclose(np.concatenate(parts), whole, rtol=0, atol=ROUNDOFF)
+
+
+def test_a_coarse_step_is_replayed_at_the_gates_rk4_step(tmp_path):
+    """A 10 ms file is replayed at <= RK4_STEP_MAX (RK4's error grows as h^4: at 10 ms itself
+    the correct model's worst window, 1.6e-8 m, would exceed drift_exact's 1e-8 m)."""
+    path = _eq71(tmp_path, 0.5, 0.01)
+    traj = load_trajectory(path)
+    m = replay_refine(traj)
+    assert m == 8 and 0.01 / m <= checks.RK4_STEP_MAX["tripteron"]
+    assert replay_windows(path) == 1
+    worst = drift_part(path, {}, "pinocchio")
+    assert worst.size == 1 and worst.max() <= load_tiers()["drift_exact"].max_abs, worst

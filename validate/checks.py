@@ -32,6 +32,12 @@ ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
 #: an error by a bounded factor (gates.toml gives the measured figures), long enough that a 1 %
 #: mass error in the actuator forces drifts far above the gate.
 WINDOW = 0.5
+#: Largest RK4 step of the replay per mechanism [s]: the drift tiers' figures hold up to it
+#: (RK4's error grows as h^4). Tripteron: 1.5e-12 m at 1 ms, 1.6e-8 m at 10 ms (Pinocchio, eq.
+#: (71)); 2 ms gives ~2.4e-11 m, 400x inside drift_exact. 3-RPS: measured at its catalogue's
+#: 5-10 ms steps inside drift_exact_rps. A coarser TOML is replayed on a refined grid; a
+#: coarser CSV is left out (its samples are all the forces there are).
+RK4_STEP_MAX = {"tripteron": 2e-3, "rps": 1e-2}
 #: MuJoCo's RK4 sub-step in the replay [s] (the engine's default is 1e-4 s). The replay's
 #: figures are converged at this sub-step: measured worst windows at 1e-4 / 2.5e-4 / 5e-4 /
 #: 1e-3 s: eq. (71) 1.086e-6 m at all four, rps_smooth 1.671e-8 / 1.672e-8 / 1.683e-8 /

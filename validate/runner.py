@@ -142,20 +142,38 @@ def left_out(traj):
         return f"the time grid is not uniform (steps {steps.min():.6g} to {steps.max():.6g} s)"
     if not _csv_derivatives_given(traj):
         return "the derivatives are not given (fitted ones are not exact enough)"
+    h_max = checks.RK4_STEP_MAX[traj.mechanism]
+    if 2 * steps.mean() > h_max * (1 + 1e-9):
+        return (f"its RK4 step (two samples, {2 * steps.mean():.3g} s) is coarser than the "
+                f"{h_max:g} s at which the drift gate holds")
     return None
+
+
+def replay_refine(traj):
+    """RK4 steps per sample step of a TOML trajectory's replay (a power of two, >= 1).
+
+    The replay's RK4 step is at most `checks.RK4_STEP_MAX` of the mechanism (the step at which
+    its drift gate holds), whatever the file's step: a coarser file is replayed on a refined
+    grid (the analytical forces are evaluated there too; TOML expressions allow it).
+    """
+    h = traj.t[1] - traj.t[0] if len(traj) > 1 else 0.0
+    m = 1
+    while h / m > checks.RK4_STEP_MAX[traj.mechanism] * (1 + 1e-9):
+        m *= 2
+    return m
 
 
 def replay_grid(traj):
     """The half-step grid of the windowed RK4 replay (None when `left_out` says why not).
 
-    TOML: the file re-sampled at half its step (every sample of `traj` bit for bit, and the
-    mid-points). CSV: the file's own samples; a last sample that would leave half an RK4 step
-    is dropped.
+    TOML: the file re-sampled at half the RK4 step (`replay_refine`: every sample of `traj`
+    bit for bit, and the points between). CSV: the file's own samples; a last sample that
+    would leave half an RK4 step is dropped.
     """
     if left_out(traj) is not None:
         return None
     if traj.source.endswith(".toml"):
-        return load_trajectory(traj.source, refine=2)
+        return load_trajectory(traj.source, refine=2 * replay_refine(traj))
     n = len(traj) - (len(traj) + 1) % 2  # odd
     return dataclasses.replace(traj, t=traj.t[:n], q=traj.q[:n], qd=traj.qd[:n],
                                qdd=traj.qdd[:n])
@@ -169,9 +187,13 @@ def replay_windows(path):
         return 0  # run_case reports the error
     if left_out(traj) is not None:
         return 0
-    n_out = len(traj) if traj.source.endswith(".toml") else (len(replay_grid(traj)) + 1) // 2
     h = traj.t[1] - traj.t[0] if len(traj) > 1 else 1.0
-    every = max(1, int(round(checks.WINDOW / (h if traj.source.endswith(".toml") else 2 * h))))
+    if traj.source.endswith(".toml"):
+        m = replay_refine(traj)
+        n_out, h_rk4 = m * (len(traj) - 1) + 1, h / m
+    else:
+        n_out, h_rk4 = (len(replay_grid(traj)) + 1) // 2, 2 * h
+    every = max(1, int(round(checks.WINDOW / h_rk4)))
     return checks.rk4.restart_samples(n_out, every).size
 
 
