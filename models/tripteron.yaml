@@ -10,17 +10,17 @@ limbs:
   x:
     axis: {value: [1.0, 0.0, 0.0], unit: "-", source: "paper section 2: rails along i, j, k"}
     b: {value: [0.0, 0.04, 0.063], unit: m, source: "paper Table 1 (printed for all limbs; valid for the x limb only, errata T1)"}
-    c: {value: [0.0, 0.05, 0.0], unit: m, source: "assumption (issue 2): the paper omits c_i"}
+    c: {value: [0.0, 0.05, 0.0], unit: m, source: "assumption of this project: the paper omits c_i"}
     elbow_sign: {value: 1, unit: "-", source: "branch of printed eq. (9): upper link turned by +acos about +i"}
   y:
     axis: {value: [0.0, 1.0, 0.0], unit: "-", source: "paper section 2"}
-    b: {value: [1.10, 0.0, 0.063], unit: m, source: "assumption (issue 2): Table 1's b cannot reach eq. (71)"}
-    c: {value: [-0.05, 0.0, 0.0], unit: m, source: "assumption (issue 2): the paper omits c_i"}
+    b: {value: [1.10, 0.0, 0.063], unit: m, source: "assumption of this project: Table 1's b cannot reach eq. (71)"}
+    c: {value: [-0.05, 0.0, 0.0], unit: m, source: "assumption of this project: the paper omits c_i"}
     elbow_sign: {value: 1, unit: "-", source: "branch of printed eq. (16): +acos about +j"}
   z:
     axis: {value: [0.0, 0.0, 1.0], unit: "-", source: "paper section 2"}
-    b: {value: [1.00, 0.80, 0.0], unit: m, source: "assumption (issue 2): Table 1's b cannot reach eq. (71)"}
-    c: {value: [-0.05, -0.05, 0.0], unit: m, source: "assumption (issue 2): the paper omits c_i"}
+    b: {value: [1.00, 0.80, 0.0], unit: m, source: "assumption of this project: Table 1's b cannot reach eq. (71)"}
+    c: {value: [-0.05, -0.05, 0.0], unit: m, source: "assumption of this project: the paper omits c_i"}
     elbow_sign: {value: -1, unit: "-", source: "eqs. (15), (17) measure alpha_z clockwise about +k: -acos about +k"}
 upper_link:
   length: {value: 0.443, unit: m, source: "paper Table 1, u_i"}
@@ -29,7 +29,7 @@ upper_link:
   inertia_com:
     value: [1.0e-4, 0.0327, 0.0327]
     unit: kg m^2
-    source: "paper Table 1, I_ui = 0.0327 about the CoM and the rail axis; the normal axis equal; own axis 1e-4 (assumption, ARCHITECTURE.md section 3). Order: (link axis, rail axis, link axis x rail axis)"
+    source: "paper Table 1, I_ui = 0.0327 about the CoM and the rail axis; the normal axis equal; own axis 1e-4 (assumption, docs/architecture.md section 3). Order: (link axis, rail axis, link axis x rail axis)"
 lower_link:
   length: {value: 0.392, unit: m, source: "paper Table 1, l_i"}
   mass: {value: 1.75, unit: kg, source: "paper Table 1, m_li"}
@@ -39,8 +39,8 @@ lower_link:
     unit: kg m^2
     source: "paper Table 1, I_li = 0.0224 about the CoM and the rail axis; the normal axis equal; own axis 1e-4 (assumption). Order: (link axis, rail axis, link axis x rail axis)"
 slider:
-  mass: {value: 0.5, unit: kg, source: "assumption (issue 2): the paper omits the slider mass m_p"}
-  inertia: {value: [1.0e-3, 1.0e-3, 1.0e-3], unit: kg m^2, source: "assumption (issue 2): diagonal in world axes, CoM at R1"}
+  mass: {value: 0.5, unit: kg, source: "assumption of this project: the paper omits the slider mass m_p"}
+  inertia: {value: [1.0e-3, 1.0e-3, 1.0e-3], unit: kg m^2, source: "assumption of this project: diagonal in world axes, CoM at R1"}
 end_effector:
   mass: {value: 0.75, unit: kg, source: "paper section 5, m_EE"}
-  inertia: {value: [1.0e-3, 1.0e-3, 1.0e-3], unit: kg m^2, source: "assumption (issue 2): diagonal in world axes, CoM at r; it never rotates"}
+  inertia: {value: [1.0e-3, 1.0e-3, 1.0e-3], unit: kg m^2, source: "assumption of this project: diagonal in world axes, CoM at r; it never rotates"}

@@ -1,4 +1,4 @@
-"""Engine conformance on robot descriptions nobody here wrote: UR5 and Panda (issue 4).
+"""Engine conformance on robot descriptions nobody here wrote: UR5 and Panda.
 
 Both robots come from the installed example-robot-data package (its ``cmeel.prefix`` tree,
 located through the package's metadata; nothing is downloaded) and are loaded without their
@@ -24,7 +24,7 @@ flyer) the coordinates differ and are converted: Pinocchio q = (p, qx, qy, qz, q
 angular) velocity both in the root frame; MuJoCo qpos = (p, qw, qx, qy, qz), qvel = (world-frame
 linear velocity of the root origin, root-frame angular velocity).
 
-Tolerances: the issue's 1e-9 (N m, N, kg m^2) for dynamics, whose largest terms are ~1e2 N m,
+Tolerances: 1e-9 (N m, N, kg m^2) for dynamics, whose largest terms are ~1e2 N m,
 so 1e-9 is ~1e5 times double round-off; 1e-12 (m, kg, kg m^2, rotation entries) for geometry
 and inertia, which pass through at most a 3x3 eigen-decomposition.
 """
@@ -42,7 +42,7 @@ import pytest
 
 from tripteron_rps.engines.urdf_mjcf import ROOT_JOINT_NAME, mjspec_from_urdf
 
-TOL_DYNAMICS = 1e-9  # [N m, N, kg m^2]: issue 4, conformance
+TOL_DYNAMICS = 1e-9  # [N m, N, kg m^2]: conformance
 TOL_GEOMETRY = 1e-12  # [m, kg, kg m^2, -]: placements and inertias, round-off tier
 N_STATES = 100
 ROBOTS = {

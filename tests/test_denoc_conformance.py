@@ -1,4 +1,4 @@
-"""`tripteron_rps.denoc` on robots nobody here wrote: UR5 and Panda vs Pinocchio's `rnea` (issue 4).
+"""`tripteron_rps.denoc` on robots nobody here wrote: UR5 and Panda vs Pinocchio's `rnea`.
 
 The robots come from the installed example-robot-data wheel (its ``cmeel.prefix`` tree; nothing
 is downloaded) and Pinocchio builds only their kinematic tree from the unchanged URDF text
@@ -12,7 +12,7 @@ DeNOC, so nothing needs switching off; the Panda's second finger joint mimics th
 URDF, which Pinocchio's default model ignores (two independent prismatic joints), and so does
 the chain. States are seeded and deliberately beyond the joint limits (q in [-pi, pi]).
 
-Tolerance: the issue's 1e-9 N m (N for the fingers); the torques reach ~1e2 N m, so that is
+Tolerance: 1e-9 N m (N for the fingers); the torques reach ~1e2 N m, so that is
 ~1e5 ulp, while an error in one frame, axis or inertia shows up at 1e-3 or more.
 """
 

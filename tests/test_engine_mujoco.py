@@ -1,4 +1,4 @@
-"""The MuJoCo engine (issue 4): its MJCF models and its closed-loop inverse dynamics.
+"""The MuJoCo engine: its MJCF models and its closed-loop inverse dynamics.
 
 What is checked, and why the tolerances are what they are:
 
@@ -8,13 +8,13 @@ What is checked, and why the tolerances are what they are:
   the compiled MuJoCo model equal the yaml to `PLACEMENT` (1e-12, in kg, kg m^2, m or unit
   vectors): the numbers pass through rpy strings, quaternions and MuJoCo's eigen-decomposition
   of the inertia, each exact to a few ulp.
-* Closure residual of the engine's Newton <= `CLOSURE` (1e-12 m), issue 4.
+* Closure residual of the engine's Newton <= `CLOSURE` (1e-12 m), the engines' bound.
 * MuJoCo's own bookkeeping closes: with the multipliers in `efc_force`, `cfrc_int` projected on
   each tree joint's axis is the actuator force (actuated) or zero (passive), and the hinge
   joints carry no moment about their axes; Newton's and Euler's laws hold for the EE and the
   platform with the output wrenches. Round-off tier `FORCE_ROUNDOFF` (1e-10 N, N m).
 * Agreement with the analytical models on every trajectory of validate/trajectories/: RMSE
-  <= 1e-10 and max abs <= 1e-9 per column group (issue 4 "Done when"), and with Pinocchio.
+  <= 1e-10 and max abs <= 1e-9 per column group (the round-off gate), and with Pinocchio.
 * The over-constrained Tripteron: J_c 12 rows of rank 9 (3 redundant rotations), actuator and
   joint forces equal to the modified mechanism's, moments stationary along the self-stress
   directions (minimum norm).
@@ -40,9 +40,9 @@ ROOT = Path(__file__).resolve().parent.parent
 TRAJECTORIES = ROOT / "validate" / "trajectories"
 
 PLACEMENT = 1e-12  # [kg, kg m^2, m]: parameters through rpy / quaternion round-off
-CLOSURE = 1e-12  # [m]: issue 4
+CLOSURE = 1e-12  # [m]: the engines' closure bound
 FORCE_ROUNDOFF = 1e-10  # [N, N m]: identities of one engine, round-off tier
-GATE_RMSE, GATE_MAX = 1e-10, 1e-9  # [N, N m]: issue 4 agreement gates
+GATE_RMSE, GATE_MAX = 1e-10, 1e-9  # [N, N m]: round-off agreement gates (validate/gates.toml)
 VARIANTS = [("tripteron", "modified"), ("tripteron", "original"), ("rps", "modified")]
 TRAJ_FILES = sorted(p for p in glob.glob(str(TRAJECTORIES / "*.toml"))  # the papers' only
                     if Path(p).name.split("_")[0] in ("tripteron", "rps"))
@@ -102,7 +102,7 @@ def test_model_steps_without_warning(params, mech, variant):
 
 @pytest.mark.parametrize("variant", ["modified", "original"])
 def test_tripteron_inertias_and_placements(params, variant):
-    """Tripteron model vs tripteron.yaml at the home keyframe (issue 2 geometry)."""
+    """Tripteron model vs tripteron.yaml at the home keyframe (its geometry)."""
     p = params["tripteron"]
     built, m, d = _home(params, "tripteron", variant)
     r = d.site_xpos[m.site("ee_reference").id]
@@ -146,7 +146,7 @@ def test_tripteron_inertias_and_placements(params, variant):
 
 
 def test_rps_inertias_and_placements(params):
-    """3-RPS model vs rps.yaml at the level home pose (issue 3 table, the yaml's points)."""
+    """3-RPS model vs rps.yaml at the level home pose (the yaml's points)."""
     p = params["rps"]
     _, m, d = _home(params, "rps", "modified")
     centroid = d.xpos[m.body("platform").id]
@@ -244,7 +244,7 @@ def solved(params):
 
 @pytest.mark.parametrize("path", TRAJ_FILES, ids=lambda p: Path(p).stem)
 def test_agreement_with_analytical_model(params, solved, path):
-    """Issue 4 gate: every column group, RMSE <= 1e-10 and max abs <= 1e-9 (N, N m, m)."""
+    """Round-off gate: every column group, RMSE <= 1e-10 and max abs <= 1e-9 (N, N m, m)."""
     from tripteron_rps import rps, tripteron
 
     traj, table, rep = solved[Path(path).stem, "modified"]
@@ -469,7 +469,7 @@ def test_simulate_short_horizon(params):
 
 @pytest.mark.parametrize("path,variant", CASES, ids=lambda x: Path(x).stem)
 def test_agreement_with_pinocchio(params, solved, path, variant):
-    """MuJoCo vs Pinocchio (an independent tree, closures and inverse dynamics), issue 4 gate.
+    """MuJoCo vs Pinocchio (an independent tree, closures and inverse dynamics), round-off gate.
 
     Every column group (the original variant's minimum-norm moments included: both engines
     minimise the same norm), RMSE <= 1e-10 and max abs <= 1e-9. The Tripteron files are
@@ -492,7 +492,7 @@ def test_agreement_with_pinocchio(params, solved, path, variant):
 
 
 def test_plain_mj_inverse_is_not_the_closed_loop_inverse(params, solved):
-    """Issue 4's engine fact: `mj_inverse` at a closed, consistent state leaves the loops
+    """An engine fact: `mj_inverse` at a closed, consistent state leaves the loops
     unloaded (equality forces ~0) and the passive joints loaded, so the engine projects the
     tree's M qdd + h instead. Checked on eq. (71) sample 500."""
     traj, table, _ = solved["tripteron_paper_eq71", "modified"]

@@ -1,9 +1,10 @@
-"""Pinocchio engine (issue 4): closed-loop kinematics, inverse dynamics and joint wrenches.
+"""Pinocchio engine: closed-loop kinematics, inverse dynamics and joint wrenches.
 
 Tolerance tiers (round-off of double-precision rigid-body models, values <= ~200 N, <= 1.2 m):
-`CLOSURE` 1e-12 m (issue 4), `ROUNDOFF` 1e-10 N / N m / W (Newton-Euler and power balance on
-the engine's own outputs), `GATE_RMSE` 1e-10 and `GATE_MAX` 1e-9 (agreement between models,
-issue 4), `FD` for central differences (error O(h^2) with h stated in the test).
+`CLOSURE` 1e-12 m (the engines' bound), `ROUNDOFF` 1e-10 N / N m / W (Newton-Euler and power
+balance on the engine's own outputs), `GATE_RMSE` 1e-10 and `GATE_MAX` 1e-9 (agreement between
+models, validate/gates.toml), `FD` for central differences (error O(h^2) with h stated in the
+test).
 """
 
 from __future__ import annotations
@@ -69,7 +70,7 @@ def test_closure_rates_and_least_squares(stem, variant):
 
 @pytest.mark.parametrize(("stem", "variant"), CASES)
 def test_agrees_with_the_analytical_model(stem, variant):
-    """Issue 4 gate: every column group, RMSE <= 1e-10 and max <= 1e-9 against the analytical
+    """Round-off gate: every column group, RMSE <= 1e-10 and max <= 1e-9 against the analytical
     model (the original Tripteron: act and forces only; its moments are indeterminate)."""
     traj, params, res = _solve(stem, variant)
     module = __import__(f"tripteron_rps.{traj.mechanism}", fromlist=["solve"])
@@ -376,7 +377,7 @@ def test_original_variant_forces_unique_moments_minimum_norm():
 
 
 def test_unreachable_and_singular_poses_name_time_and_limb():
-    """Workspace errors (ARCHITECTURE.md section 6): the first bad sample's time and the limb."""
+    """Workspace errors (the CLI error format): the first bad sample's time and the limb."""
     t = np.arange(6) * 0.01
     q, qd, qdd = eq71(t)
     q[3:, 1] = 1.1  # [m] Y: the x limb cannot reach (|lambda_x| > u + l), y and z can

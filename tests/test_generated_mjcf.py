@@ -27,7 +27,7 @@ def mjcf_files() -> list[Path]:
 
 
 def test_generated_mjcf_exist():
-    """Issue 4: both mechanisms have a generated MJCF (one per Tripteron variant allowed)."""
+    """Both mechanisms have a generated MJCF (one per Tripteron variant allowed)."""
     names = " ".join(p.name for p in mjcf_files())
     for mechanism in ("tripteron", "rps"):
         assert mechanism in names, f"no generated MJCF for {mechanism} in {GENERATED}: {names}"

@@ -1,4 +1,4 @@
-"""The engine models equal the parameter files (issue 4): generated URDF current, tree, masses,
+"""The engine models equal the parameter files: generated URDF current, tree, masses,
 inertias about the stated points and axes, joint placements, Pinocchio's constraint models.
 
 Tolerances: `EXACT` = 1e-12 for values derived from the yaml by a few floating-point
@@ -74,7 +74,7 @@ def test_urdf_is_one_tree_without_loops(name):
 
 def test_tripteron_inertias_and_placements():
     """Each link's mass, CoM and inertia about its CoM in (link axis, rail axis, normal) equal
-    the yaml; the joints sit at R1 = b + p e, R2 = R1 + u, the EE joint at r - c (issue 2)."""
+    the yaml; the joints sit at R1 = b + p e, R2 = R1 + u, the EE joint at r - c."""
     params = load_params("tripteron")
     for variant in ("modified", "original"):
         system, data, q = _assembled(params, variant)
@@ -120,7 +120,7 @@ def test_tripteron_inertias_and_placements():
 
 
 def test_rps_inertias_about_the_stated_points():
-    """Issue 3 table: lower leg about A_k in (leg, normal, revolute axis), upper leg about its
+    """Lower leg about A_k in (leg, normal, revolute axis), upper leg about its
     lower end in (revolute, normal, leg axis), platform about ball 1 (x toward the centroid, z
     normal): Pinocchio equals the yaml's raw values; joints at A_k about t_k, balls at B_k."""
     params = load_params("rps")

@@ -29,11 +29,11 @@ def test_rps_derived_inertias_follow_parallel_axis_theorem():
     assert p.lower.inertia_transverse == pytest.approx(1.63e-3 - 0.123 * 0.01, abs=1e-18)
     # upper leg: 3.36e-3 about its lower end, CoM 0.16 - 0.08 = 0.08 m above it
     assert p.upper.inertia_transverse == pytest.approx(3.36e-3 - 0.392 * 0.08**2, abs=1e-18)
-    # platform: about B_1, 0.1 m from the centroid along x: yy, zz shift by m r^2 (issue 3 table)
+    # platform: about B_1, 0.1 m from the centroid along x: yy, zz shift by m r^2
     np.testing.assert_allclose(p.platform_inertia_com, [1.28e-3, 1.28e-3, 2.54e-3], atol=1e-15)
     np.testing.assert_allclose(np.linalg.norm(p.base_points, axis=1), 0.2, atol=1e-15)
     np.testing.assert_allclose(np.einsum("ij,ij->i", p.revolute_axes, p.base_points), 0, atol=1e-15)
-    # home pose: platform level at sqrt(d0^2 - (r_b - r_p)^2) = 0.282843 m (issue 3)
+    # home pose: platform level at sqrt(d0^2 - (r_b - r_p)^2) = 0.282843 m
     height = np.sqrt(p.home_leg_length**2 - (p.base_radius - p.platform_radius) ** 2)
     assert height == pytest.approx(0.282843, abs=1e-6)
 

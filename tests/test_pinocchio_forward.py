@@ -1,4 +1,4 @@
-"""Pinocchio forward dynamics (issue 5 forward check and forward simulation).
+"""Pinocchio forward dynamics: the forward check and forward simulation.
 
 What is checked, and why the tolerances are what they are:
 
@@ -9,7 +9,7 @@ What is checked, and why the tolerances are what they are:
   constrained mass matrix has condition ~1e4, so round-off is ~1e-12 (measured <= 2e-12). The
   over-constrained Tripteron (12 constraint rows of rank 7) gives the same accelerations, and
   the modified mechanism's forces drive it the same way (its actuator forces are unique and
-  equal, issue 4). A 1 N change of one force must change the accelerations (the check can fail).
+  equal). A 1 N change of one force must change the accelerations (the check can fail).
 * RK4 is 4th order: halving h divides the end-point error by ~16 (accepted 16/2 .. 16*2, a
   loose band: the error constant still changes a little between the step sizes used;
   measured 18-22).

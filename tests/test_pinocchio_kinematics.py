@@ -1,4 +1,4 @@
-"""Pinocchio engine kinematics (issue 6 speed paths): the coarse-to-fine pass and its pieces.
+"""Pinocchio engine kinematics (the speed paths): the coarse-to-fine pass and its pieces.
 
 What is checked, and the tolerances:
 

@@ -1,13 +1,13 @@
-"""The analytical 3-RPS model (issue 3): kinematics, DeNOC inverse dynamics, joint wrenches.
+"""The analytical 3-RPS model: kinematics, DeNOC inverse dynamics, joint wrenches.
 
 Every check is engine-free and uses physics that the model does not use in the same form:
 finite differences of the solved poses, the closure equations on the output pose, the energy
 balance from the links' CoM motion, Newton-Euler about each body's CoM with the output
 wrenches, the joints' free directions, and a static pose solved by hand.
 
-Tolerance tiers (absolute): closure 1e-12 m (issue 3; Newton stops below 1e-14 m after a step
+Tolerance tiers (absolute): closure 1e-12 m (Newton stops below 1e-14 m after a step
 of at most 1e-8 m, or at 2.5e-16 m); forces and moments 1e-10 N, N m (outputs are ~10 N, so this
-is ~1e4 ulp); power 1e-9 W (issue 3); finite differences: central, step h, error
+is ~1e4 ulp); power 1e-9 W (round-off); finite differences: central, step h, error
 h^2 |x'''| / 6 + eps |x| / h, stated per test.
 """
 
@@ -326,7 +326,7 @@ def test_singular_pose_threshold():
 
 
 def test_cli_reports_workspace_error(tmp_path, run_cli):
-    """The CLI rule of issue 2 holds for the 3-RPS: exit 2, one line naming file, time, leg."""
+    """The CLI error rule holds for the 3-RPS: exit 2, one line naming file, time, leg."""
     f = tmp_path / "legs.toml"
     f.write_text('mechanism = "rps"\n[time]\nstart = 0.0\nstop = 1.0\nstep = 0.1\n[motion]\n'
                  'd1 = "0.3"\nd2 = "0.3 - 0.25*t"\nd3 = "0.3"\n')

@@ -1,4 +1,4 @@
-"""The fast form of the 3-RPS model (issue 6) against the reference forms it replaces.
+"""The fast form of the 3-RPS model against the reference forms it replaces.
 
 Closed-form solves with the closure Jacobian against LAPACK; the component-first helpers
 (`tripteron_rps.soa`) against `tripteron_rps.spatial` and scipy; the leg-batched twists of

@@ -96,7 +96,7 @@ def _errors(params, traj):
 
 
 def test_tripteron_models_reject_the_same_samples_with_the_measure():
-    """The issue's case and its approach: every model names the same sample, limb and measure.
+    """The stretched-leg case and its approach: every model names the same sample, limb and measure.
 
     The x limb moves from 1e-2 m to 1e-12 m short of stretched; the first sample whose
     measure is below singular_tol is refused by all three models with one message that
@@ -114,7 +114,7 @@ def test_tripteron_models_reject_the_same_samples_with_the_measure():
     assert (err.t, err.limb) == (traj.t[first], "x")
     assert (f"singular pose: elbow sigma_min/sigma_max = {measure[first]:.3g} < threshold "
             f"{TRIPTERON.singular_tol:.3g}") in err.message
-    # 1e-12 m short of stretched everywhere (the issue's 5.9e6 N case): refused at sample 0
+    # 1e-12 m short of stretched everywhere (a 5.9e6 N case): refused at sample 0
     errors = _errors(TRIPTERON, _stretched(TRIPTERON, 1e-12, n=6))
     assert len({str(e) for e in errors.values()}) == 1
     assert errors["mujoco"].t == 0.0 and "singular pose" in errors["mujoco"].message

@@ -1,4 +1,4 @@
-"""Tripteron analytical model (issue 2): engine-free checks of kinematics and Newton-Euler.
+"""Tripteron analytical model: engine-free checks of kinematics and Newton-Euler.
 
 Physics checked:
 * kinematics: each velocity is the time derivative of the position level, each acceleration

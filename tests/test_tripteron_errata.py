@@ -2,7 +2,7 @@
 check that the corrected form (the model's) passes.
 
 Each test evaluates the equation as printed (the paper's per-limb form with i, j, k), on eq. (71)
-with the issue's parameters, and asserts (a) the corrected form passes the check to its tier and
+with this project's parameters, and asserts (a) the corrected form passes the check to its tier and
 (b) the printed form misses it by at least ``MISS`` (1e-3 in the check's unit: every erratum
 found is a visible physical error, not round-off).
 """
@@ -235,4 +235,4 @@ def test_E9_table1_single_base_vector_cannot_reach_eq71():
     with pytest.raises(WorkspaceError) as info:
         solve(dataclasses.replace(p, limbs=limbs), tc.eq71_trajectory())
     assert info.value.limb == "z" and "out of reach" in info.value.message, str(info.value)
-    solve(p, tc.eq71_trajectory())  # the issue's b_i reach it
+    solve(p, tc.eq71_trajectory())  # this project's b_i reach it

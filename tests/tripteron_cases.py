@@ -2,9 +2,9 @@
 
 Tolerance tiers (one place, each with its reason):
 
-* ``TOL_WRENCH`` 1e-10 N, N m (issue 2): residuals of Newton and Euler equations whose terms are
+* ``TOL_WRENCH`` 1e-10 N, N m (round-off): residuals of Newton and Euler equations whose terms are
   at most ~1e2 N (the z limb carries ~90 N on eq. (71)), i.e. ~1e4 times double round-off.
-* ``TOL_POWER`` 1e-9 W (issue 2): power balance, terms ~1e1 W.
+* ``TOL_POWER`` 1e-9 W (round-off): power balance, terms ~1e1 W.
 * ``TOL_FD`` 1e-8 (m, m/s, rad/s and their rates): 5-point central differences with step
   ``H_FD`` = 1e-3 s have truncation error h^4/30 max|f^(5)|, <= 1e-9 for fifth derivatives up
   to 3e4 (rad or m)/s^5 (the link rates on these trajectories), and round-off ~1.5 eps |f| / h

@@ -1,6 +1,6 @@
 """tripteron-rps: analytical dynamics of the Tripteron and the 3-RPS, checked against engines.
 
-The Python API (ARCHITECTURE.md section 7)::
+The Python API (README.md, "Use")::
 
     import tripteron_rps as tr
     params = tr.load_params("tripteron")

@@ -1,4 +1,4 @@
-"""`solve`: one entry point for every model, returning the section-5 table of ARCHITECTURE.md."""
+"""`solve`: one entry point for every model, returning the table of docs/columns.md."""
 
 from __future__ import annotations
 
@@ -94,7 +94,7 @@ def solve(params, traj, model="analytic", variant="modified"):
             (the over-constrained Tripteron, engines only).
 
     Returns:
-        pandas.DataFrame with the columns of ARCHITECTURE.md section 5, one row per sample.
+        pandas.DataFrame with the columns of docs/columns.md, one row per sample.
 
     Raises:
         TripteronRpsError: bad input, or a pose outside the workspace / singular (its time and

@@ -30,7 +30,7 @@ INPUTS = {"tripteron": TRIPTERON_INPUTS, "rps": RPS_INPUTS}
 
 
 def column_groups(mechanism):
-    """Quantity groups compared by the harness (ARCHITECTURE.md section 8), in report order.
+    """Quantity groups compared by the harness (docs/architecture.md section 4), in report order.
 
     Args:
         mechanism: ``"tripteron"`` or ``"rps"``.

@@ -6,7 +6,7 @@ from __future__ import annotations
 class TripteronRpsError(Exception):
     """An error about the user's input, located as precisely as known.
 
-    `str()` gives ``FILE[:LINE][: t=T s][: limb L]: MESSAGE`` (ARCHITECTURE.md section 6),
+    `str()` gives ``FILE[:LINE][: t=T s][: limb L]: MESSAGE`` (docs/architecture.md section 4),
     leaving out the parts that are unknown.
 
     Args:

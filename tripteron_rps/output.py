@@ -74,7 +74,7 @@ def write_table(table, out, *, inputs=(), precision=FULL_PRECISION):
     """Write a table as CSV with `precision` significant digits (default full), no index.
 
     Args:
-        table: pandas.DataFrame (ARCHITECTURE.md section 5 columns).
+        table: pandas.DataFrame (docs/columns.md columns).
         out: output path; a symbolic link is written through (its target is replaced);
             ``"-"`` writes to stdout.
         inputs: the files the run read (trajectory, parameter file): `out` must be none of

@@ -93,7 +93,7 @@ class TripteronLimb:
 
 @dataclass(frozen=True)
 class TripteronParams:
-    """Every parameter of the Tripteron (issue 2 table, paper Table 1 corrected).
+    """Every parameter of the Tripteron (models/tripteron.yaml: paper Table 1 corrected).
 
     Attributes:
         limbs: The x, y, z limbs, in that order.
@@ -171,7 +171,7 @@ class RpsLegLink:
 
 @dataclass(frozen=True)
 class RpsParams:
-    """Every parameter of the 3-RPS (issue 3 table). Leg k = 1, 2, 3 at `leg_angles[k-1]`.
+    """Every parameter of the 3-RPS. Leg k = 1, 2, 3 at `leg_angles[k-1]`.
 
     Attributes:
         leg_angles: alpha_k [rad], shape (3,).

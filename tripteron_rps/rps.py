@@ -1,18 +1,18 @@
 """3-RPS inverse dynamics by DeNOC matrices with cut spherical joints (Rahmani Hanzaki, Yoosefi).
 
-Paper numbering (issue 3): leg k has revolute joint k at A_k, prismatic joint k+3 and spherical
+Paper numbering: leg k has revolute joint k at A_k, prismatic joint k+3 and spherical
 joint k+6 at B_k; lower legs are links #2, #4, #6, upper legs #3, #5, #7, the platform #8.
 Joints 8 and 9 (B_2, B_3) are cut, which leaves three open subsystems (section 4):
-I = (#4, #5), II = (#6, #7), III = (#2, #3, #8). Link frames (the paper's, with the issue's
+I = (#4, #5), II = (#6, #7), III = (#2, #3, #8). Link frames (the paper's, with this project's
 inertia axes): lower leg origin A_k, axes (x_k, u_k x x_k, u_k); upper leg origin at its lower
 end ``A_k + (d_k - L_upper) x_k``, axes (u_k, x_k x u_k, x_k); platform #8 origin B_1, x toward
 the centroid, z the normal. Joint 7's relative orientation (#8 in #3) is in Euler parameters
 with G* = (R + 1)/e0 (eq. 29). Eq. (32) is solved per sample for the actuator forces
 f_p4..f_p6 and the cut-joint multipliers f85, f87 (components in frames #5, #7), then every
-joint wrench follows from per-link Newton-Euler (eq. 8). Output: ARCHITECTURE.md section 5.
+joint wrench follows from per-link Newton-Euler (eq. 8). Output: docs/columns.md.
 
 The model's path is `solve`: forward kinematics (`rps_kinematics`) and the DeNOC dynamics of
-`rps_dynamics`, component-first and block by block (speed: issue 6). `link_states` and
+`rps_dynamics`, component-first and block by block (for speed). `link_states` and
 `subsystems` give the same quantities samples-first, subsystem by subsystem, with the
 matrices N, for the tests and for reading against the paper.
 """
@@ -129,7 +129,7 @@ def inverse_dynamics(params, kin, gravity):
 
     Returns:
         dict: ``act`` (N, 3) [N]; ``rl``, ``pu``, ``sp`` (N, 3, 6) joint wrenches per leg as
-        DeNOC wrenches [moment; force] (ARCHITECTURE.md section 5 bodies, points and axes);
+        DeNOC wrenches [moment; force] (docs/columns.md bodies, points and axes);
         ``f85``, ``f87`` (N, 3) the paper's multipliers (components in frames #5, #7).
 
     Raises:
@@ -158,7 +158,7 @@ def solve(params, traj):
         traj: `Trajectory` of leg lengths d1..d3 [m] with their rates.
 
     Returns:
-        Array (N, len(RPS_COLUMNS)) in the column order of ARCHITECTURE.md section 5
+        Array (N, len(RPS_COLUMNS)) in the column order of docs/columns.md
         (a column-major view: each column is contiguous).
 
     Raises:

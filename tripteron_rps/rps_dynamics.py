@@ -126,7 +126,7 @@ def block(params, kin, gravity):
     Returns:
         dict: ``act`` (3, n) [N]; ``f85``, ``f87`` (3, n) (frames #5, #7); per joint ``rl``,
         ``pu``, ``sp`` the pair ``(n, f)`` (3, 3, n): moment about the joint's point and force
-        (ARCHITECTURE.md section 5: A_k, the upper leg's lower end, B_k).
+        (docs/columns.md: A_k, the upper leg's lower end, B_k).
 
     Raises:
         WorkspaceError: joint 7's e0 below `E0_MIN`, or eq. (32) singular (first sample).

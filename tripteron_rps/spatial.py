@@ -1,6 +1,6 @@
 """Batched 3-D helpers over a leading sample axis (vectors (N, 3), matrices (N, 3, 3)).
 
-Quaternions are unit and scalar-first, e = (e0, e1, e2, e3), as in ARCHITECTURE.md section 5
+Quaternions are unit and scalar-first, e = (e0, e1, e2, e3), as in docs/columns.md
 (MuJoCo's order; Pinocchio's is (x, y, z, w): convert at the engine boundary).
 """
 

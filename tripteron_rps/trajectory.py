@@ -1,4 +1,4 @@
-"""Trajectory files (ARCHITECTURE.md section 4): TOML expressions in `t` or CSV samples.
+"""Trajectory files (docs/architecture.md section 4): TOML expressions in `t` or CSV samples.
 
 Both give a `Trajectory` of sample times and the input coordinates with their first and second
 time derivatives: the Tripteron's end-effector position (X, Y, Z) [m], the 3-RPS leg lengths

@@ -1,4 +1,4 @@
-"""CSV trajectories (ARCHITECTURE.md section 4): a header row, then one sample a row.
+"""CSV trajectories (docs/architecture.md section 4): a header row, then one sample a row.
 
 The file is read as a stream (`files.iter_lines`) and only the columns a trajectory uses are
 kept, so memory stays at 8 bytes per kept cell whatever the file holds. The output columns of a

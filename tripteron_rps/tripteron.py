@@ -6,7 +6,7 @@ the x-limb EE joint universal (first axis i fixed in the x lower link, second ax
 EE: it transmits a moment along i x j = k only), the y-limb EE joint spherical (no moment).
 Kinematics (eqs. 5-47) are in `tripteron_kinematics`; errata E1-E9 in `docs/errata.md`.
 
-Per limb i (rail axis e_i), free bodies and the joint wrenches of ARCHITECTURE.md section 5
+Per limb i (rail axis e_i), free bodies and the joint wrenches of docs/columns.md
 (first-named body on the second, world frame, moment about the joint centre), G = a + g z_hat:
 
 * printed by the paper (corrected): the lower-link force decomposition F_le = F^e e_i + F^a
@@ -153,7 +153,7 @@ def energy_rate(params, traj):
     From the exact rates of the inverse kinematics (no differencing): sliders and the EE
     translate, each link turns about its rail axis (a principal axis, moment I_rail), so
     dT/dt = sum m v . a + I_rail omega alpha, and dV/dt = g sum m v_z. The power balance
-    sum_i act_i p_i' = d/dt (T + V) holds for exact actuator forces (issue 2's check; the
+    sum_i act_i p_i' = d/dt (T + V) holds for exact actuator forces (the energy check; the
     harness's ``energy`` rows).
     """
     gravity = params.gravity if traj.gravity is None else float(traj.gravity)

@@ -51,7 +51,7 @@ from .runner import (
 ROOT = Path(__file__).resolve().parent.parent
 TRAJECTORIES = Path(__file__).resolve().parent / "trajectories"
 REPORTS = ROOT / "reports"
-NOISE = 1e-12  # figures below this are round-off noise, not staleness (ARCHITECTURE.md s. 8)
+NOISE = 1e-12  # figures below this are round-off noise, not staleness (docs/architecture.md s. 4)
 ROUNDOFF_TIERS = {"roundoff", "energy", "forward_exact"}
 # Other figures (soft constraints, simulation drift) are stale when they move by more than this
 # fraction: the simulations amplify round-off (the mechanisms are open-loop unstable under

@@ -1,7 +1,7 @@
 """`make bench`: samples per second of every model, medians over repeats, beside the floors.
 
 Writes `reports/bench.md` (not gated: timings are noisy) and prints the same table. The floors
-are issue 6's, for this 2-core machine; a figure that misses its floor is marked MISS.
+are the project's targets for this 2-core machine; a figure that misses its floor is marked MISS.
 """
 
 from __future__ import annotations

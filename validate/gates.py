@@ -43,8 +43,8 @@ RPS_DRIFT_TIERS = {"drift_window": ("drift_exact_rps", "drift_soft_rps")}
 def tier_of(model_a, model_b, quantity, mechanism="tripteron"):
     """Name of the tier gating a row, or None for a row reported without a gate.
 
-    Rows of the over-constrained Tripteron's joint moments are indeterminate (ARCHITECTURE.md
-    section 5: three self-stress couples) and are not gated.
+    Rows of the over-constrained Tripteron's joint moments are indeterminate (docs/columns.md:
+    three self-stress couples) and are not gated.
     """
     if model_b == "-":
         table = RPS_DRIFT_TIERS if mechanism == "rps" and quantity in RPS_DRIFT_TIERS else (

@@ -1,7 +1,7 @@
 closed_loop: [['closedloop6D_1B', 'closedloop6D_1A']]
 type: ['6d']
 name_mot: ['mot2', 'mot1']
-# this project's keys (ARCHITECTURE.md section 9)
+# this project's keys (docs/mechanisms.md)
 description: "Planar 5-bar linkage closed by a weld (6d) through a ball joint written as three hinges with massless links"
 initial_configuration:  # assembled (closure residual <= 1e-12), rad
   free1: -0.164191614848235

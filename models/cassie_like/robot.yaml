@@ -1,7 +1,7 @@
 closed_loop: [['closedloop1_B', 'closedloop1_A'], ['closedloop2_A', 'closedloop2_B']]
 type: ['6d', '6d']
 name_mot: ['motor_hip1', 'motor_hip2', 'motor_tigh', 'motor_knee', 'motor_ankle']
-# this project's keys (ARCHITECTURE.md section 9)
+# this project's keys (docs/mechanisms.md)
 description: "Cassie-like leg: four-bar rods between ball joints (three hinges each) closed by two welds; one spin of each rod locked"
 locked_joints: [servo_gauche_half_planta_rode_rev2, tigh_half_hachil_rode_2_rev2]
 initial_configuration:  # assembled (closure residual <= 1e-12), rad

@@ -1,4 +1,4 @@
-# Planar crank-rocker four-bar (ARCHITECTURE.md section 9 mechanism folder); see README.md.
+# Planar crank-rocker four-bar (a mechanism folder, docs/mechanisms.md); see README.md.
 name: fourbar_planar
 description: "Planar crank-rocker four-bar in the x-y plane, actuated crank, one revolute closure at the coupler-rocker pin, gravity -y in the plane"
 urdf: robot.urdf.xacro

@@ -1,7 +1,7 @@
 closed_loop: [['closedloop1_A', 'closedloop1_B'], ['closedloop2_B', 'closedloop2_A'], ['closedloop3_A', 'closedloop3_B']]
 type: ['6d', '6d', '6d']
 name_mot: ['mot1_rod1', 'mot1_rod2']
-# this project's keys (ARCHITECTURE.md section 9)
+# this project's keys (docs/mechanisms.md)
 description: "Delta robot (two actuated arms here), welds on coaxial revolute pairs: redundant rows; one revolute of each pair locked"
 locked_joints: [closedloop1_A, closedloop2_A, closedloop3_A]
 initial_configuration:  # assembled (closure residual <= 1e-12), rad

@@ -1,4 +1,4 @@
-# Spatial RSSR four-bar with the coupler's spin locked (ARCHITECTURE.md section 9 folder);
+# Spatial RSSR four-bar with the coupler's spin locked (a mechanism folder, docs/mechanisms.md);
 # see README.md.
 name: rssr_spatial
 description: "Spatial RSSR four-bar: crank about z, balls (three hinges; point closure) at both coupler ends, rocker about y; the coupler's idle spin held by locking ball_x; gravity -z"

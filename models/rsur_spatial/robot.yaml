@@ -1,4 +1,4 @@
-# Spatial RSUR four-bar (ARCHITECTURE.md section 9 mechanism folder); see README.md.
+# Spatial RSUR four-bar (a mechanism folder, docs/mechanisms.md); see README.md.
 name: rsur_spatial
 description: "Spatial RSUR four-bar: crank about z, ball (three hinges) to the coupler, universal-joint closure to a rocker about y; skew pivot axes, gravity -z"
 urdf: robot.urdf.xacro

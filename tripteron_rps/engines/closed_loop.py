@@ -28,8 +28,8 @@ kind          constraint rows                                         transmits 
 An angular row g = u_A . w_B has the velocity row g' = m . (omega_B - omega_A) with
 m = w_B x u_A, so its multiplier lambda_r is a moment lambda_r m applied to B (and -lambda_r m
 to A). The point rows' multiplier is the force on B at p_B (and its opposite on A at p_A).
-Hence `closure_wrench` returns the wrench of A on B at the joint centre, the ARCHITECTURE.md
-convention when A is the first-named body.
+Hence `closure_wrench` returns the wrench of A on B at the joint centre, the convention of
+docs/columns.md when A is the first-named body.
 """
 
 from __future__ import annotations

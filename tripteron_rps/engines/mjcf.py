@@ -23,7 +23,7 @@ into a `mujoco.MjSpec` (model frame: world, z up, gravity (0, 0, -g)):
   parent A. The weld's rotational rows are 0.5 * torquescale-scaled quaternion errors, not
   torques; they are internal to B and never read as joint moments.
 
-Every joint centre of the output table (ARCHITECTURE.md section 5) gets a site ``<joint>_c``
+Every joint centre of the output table (docs/columns.md) gets a site ``<joint>_c``
 on the second-named body, and `MjcfModel.wrenches` says where each wrench is read. A keyframe
 ``home`` stores an assembled configuration (Tripteron: `modelgen.tripteron_assembly` at
 `TRIPTERON_HOME` and the split hinges closed by Newton; 3-RPS: `modelgen.rps_home`).

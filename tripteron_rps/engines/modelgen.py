@@ -1,6 +1,6 @@
 """Models from the parameter files: yaml -> xacro -> URDF (tree) + loop closures -> engines.
 
-One source of truth (ARCHITECTURE.md section 1): `models/<mech>.urdf.xacro` reads every
+One source of truth (docs/architecture.md section 1): `models/<mech>.urdf.xacro` reads every
 physical value from the yaml with ``xacro.load_yaml``; this module passes it the yaml path and
 the derived joint-frame orientations (xacro mappings), checks the URDF with yourdfpy, defines
 the loop closures (`closed_loop.Closure`, engine-independent), the assembled start
@@ -228,7 +228,7 @@ def _signed_angle(a, b, axis):
 def tripteron_assembly(params, r, variant="modified", t=None):
     """Joint coordinates assembling the Tripteron at EE position r, in the yaml's elbow branch.
 
-    Branch rule (issue 2): the upper link is the R1-to-EE-joint line lambda_i turned by
+    Branch rule: the upper link is the R1-to-EE-joint line lambda_i turned by
     ``elbow_sign * acos((|lambda|^2 + u^2 - l^2) / (2 u |lambda|))`` about +e_i.
 
     Args:

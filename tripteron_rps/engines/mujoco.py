@@ -1,4 +1,4 @@
-"""MuJoCo engine: closed-loop inverse dynamics of the Tripteron and the 3-RPS (issue 4).
+"""MuJoCo engine: closed-loop inverse dynamics of the Tripteron and the 3-RPS.
 
 The model is `mjcf.build` (generated URDF tree + loop closures as equality constraints). Per
 sample, in MuJoCo's own coordinates (qpos: hinge/slide values, free joint (x, y, z, qw, qx,
@@ -23,7 +23,7 @@ qy, qz); qvel: free joint (world linear velocity, body angular velocity)):
    wrench that b's parent exerts on b, [moment; force] in world axes about the subtree CoM of
    b's root body (`subtree_com[body_rootid[b]]`); it is moved to the joint-centre site. A
    connect's multiplier is the force of A on B at the ball (mjcf.py). All wrenches then follow
-   ARCHITECTURE.md section 5 (first-named body on the second, world axes, about the centre).
+   docs/columns.md (first-named body on the second, world axes, about the centre).
 
 `--variant original` (three revolute EE joints): J_c has 12 rows of rank 9 and the solution
 is unique up to three self-stress states. `solve_actuation`'s null space carries no actuator
@@ -167,7 +167,7 @@ class Engine:
 
         Tolerance `TOL_CLOSE` on max |efc_pos| (a few ulp of the 1 m coordinates, so the
         wrenches are exact to ~1e-13 N); should round-off keep a pose above it, the solve is
-        repeated to `TOL_CLOSE_FALLBACK` (issue 4's bound).
+        repeated to `TOL_CLOSE_FALLBACK` (the engines' bound).
         """
         for tol in (TOL_CLOSE, TOL_CLOSE_FALLBACK):
             try:
@@ -484,7 +484,7 @@ def solve(params, traj, variant="modified"):
             for the 3-RPS.
 
     Returns:
-        Array (N, len(COLUMNS[mechanism])) in the column order of ARCHITECTURE.md section 5.
+        Array (N, len(COLUMNS[mechanism])) in the column order of docs/columns.md.
         The pose columns are the engine's (Tripteron: EE reference point r; 3-RPS: platform
         centroid and quaternion, scalar first, e0 >= 0).
 

@@ -14,7 +14,7 @@ loop closures are equality constraints, soft as every MuJoCo constraint is:
   stable minimum of a critically damped constraint under explicit integration.
 
 Actuator forces enter as `ctrl` of the model's motors (gear 1: a force [N] along the rail or
-leg axis on the slider / upper leg, the `act_*` convention of ARCHITECTURE.md section 5).
+leg axis on the slider / upper leg, the `act_*` convention of docs/columns.md).
 """
 
 from __future__ import annotations

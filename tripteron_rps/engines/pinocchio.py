@@ -1,7 +1,7 @@
 """Pinocchio engine: closed-loop inverse dynamics of the Tripteron and the 3-RPS.
 
 The mechanism is the tree of the generated URDF plus the loop closures of `modelgen`
-(`closed_loop.Closure`). In the order of issue 4:
+(`closed_loop.Closure`). In this order:
 
 1. Kinematics from the actuated coordinates only (`pinocchio_kinematics.positions`): Newton on
    the closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
@@ -30,7 +30,7 @@ joints of one limb (pu_x_my - ul_x_my, ...) are determined. The table gives the 
 moments (`closed_loop.min_norm_moments`: least sum of squared moment norms over the nine
 joints, world axes, section-5 points; batched normal equations in `_min_norm_moments`).
 
-Loops (issue 6): no per-sample model building (`pinocchio_state.engine` caches the model,
+Loops (for speed): no per-sample model building (`pinocchio_state.engine` caches the model,
 data and numpy views into it); per sample only Pinocchio calls and view gathers: the
 kinematics passes, one `forwardKinematics` for the drift, `rnea` for M qdd + h, and `rnea` with
 the external forces for the joint wrenches. Everything else is batched over the samples,

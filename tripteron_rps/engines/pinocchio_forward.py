@@ -28,7 +28,7 @@ J_c qdd = -J_c' qd - Kp e - Kd e', by proximal iterations on a regularised Chole
 
 Actuator forces enter as joint torques tau = S act on the actuated joints (Tripteron: the rail
 prismatic joints, force along +rail on the slider; 3-RPS: the leg prismatic joints, positive
-extending), the `act_*` convention of ARCHITECTURE.md section 5. The closed states come from the
+extending), the `act_*` convention of docs/columns.md. The closed states come from the
 Pinocchio engine's own kinematics (`pinocchio.solve_detailed`), never from the analytical model.
 """
 

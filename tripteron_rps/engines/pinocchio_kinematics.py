@@ -4,7 +4,7 @@ From the actuated coordinates only (Tripteron sliders p_i = r.e_i - b_i.e_i, 3-R
 s_k = d_k - L_upper), Newton on the closure residual c(q) = 0 for the passive coordinates
 (`closed_loop.newton_passive`), from the yaml's elbow branch (Tripteron,
 `modelgen.tripteron_assembly`) or the level home pose (3-RPS, continued in small steps to the
-first sample). Then, as issue 6 asks, without per-sample model work
+first sample). Then, for speed, without per-sample model work
 (`pinocchio_state.Engine`):
 
 * Sequential pass (`_sequential`): each sample is warm-started from a cubic Lagrange
@@ -40,7 +40,7 @@ from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
 
-NEWTON_TOL = 1e-14  # [m, -] closure residual at convergence (issue 4: <= 1e-12)
+NEWTON_TOL = 1e-14  # [m, -] closure residual at convergence (the engines' bound: <= 1e-12)
 ASSEMBLY_STEP = 0.01  # [m] leg-length step of the 3-RPS continuation from home
 PREDICT_POINTS = 4  # past solutions in the warm-start extrapolation (cubic)
 QUASI_MAX_STEP = 0.5  # [m, rad] largest extrapolated-Jacobian step (newton_passive's max_step)

@@ -1,4 +1,4 @@
-"""Mechanisms of the user's own (ARCHITECTURE.md section 9): a tree plus loop closures."""
+"""Mechanisms of the user's own (docs/mechanisms.md): a tree plus loop closures."""
 
 from .description import (
     ClosureSpec,

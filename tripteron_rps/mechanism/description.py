@@ -1,4 +1,4 @@
-"""A mechanism folder (ARCHITECTURE.md section 9) read into one frozen `Mechanism`.
+"""A mechanism folder (docs/mechanisms.md) read into one frozen `Mechanism`.
 
 The folder holds ``robot.yaml`` (the closures, actuated joints and this project's optional
 keys) and the tree (``robot.urdf`` or a ``.urdf.xacro`` expanded with ``xacro_args``). Every
