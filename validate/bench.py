@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import json
 import os
 import re
@@ -44,18 +45,28 @@ LONG = {10.0: None, 60.0: 120.0}
 LONG_HEADING = "## Long trajectories"
 
 
+#: mechanism folder -> floor in us/sample, in each generic engine
+GENERIC_FLOORS = {"cassie_like": 150.0}
+GENERIC_ENGINES = ("pinocchio", "mujoco")
+GENERIC_HEADING = "## Mechanism folders (generic engines)"
+
 BENCH_TRAJECTORIES = {"tripteron": "tripteron_paper_eq71.toml", "rps": "rps_smooth.toml"}
+
+
+def first_samples(load, n):
+    """The first `n` samples of ``load(refine)``, the refinement doubled until it has that many."""
+    refine = 1
+    while len(traj := load(refine=refine)) < n:
+        refine *= 2
+    cut = slice(0, n)
+    return dataclasses.replace(traj, t=traj.t[cut], q=traj.q[cut], qd=traj.qd[cut],
+                               qdd=traj.qdd[cut])
 
 
 def trajectory(mechanism, n):
     """The first `n` samples of a catalogue trajectory, refined until it has that many."""
     path = ROOT / "validate" / "trajectories" / BENCH_TRAJECTORIES[mechanism]
-    refine = 1
-    while len(traj := tr.load_trajectory(path, refine=refine)) < n:
-        refine *= 2
-    cut = slice(0, n)
-    return dataclasses.replace(traj, t=traj.t[cut], q=traj.q[cut], qd=traj.qd[cut],
-                               qdd=traj.qdd[cut])
+    return first_samples(lambda refine: tr.load_trajectory(path, refine=refine), n)
 
 
 def time_model(mechanism, model, variant, n, repeats):
@@ -157,6 +168,62 @@ def environment_lines(times):
     return lines
 
 
+def generic_trajectories():
+    """Catalogue trajectories of the mechanism folders: name -> path (the first by file name)."""
+    from tripteron_rps.trajectory import peek_mechanism  # lazy: the engine-times runs skip it
+
+    from .generic import is_generic
+
+    out = {}
+    for path in sorted((ROOT / "validate" / "trajectories").glob("*.toml")):
+        if is_generic(path):
+            out.setdefault(peek_mechanism(path), path)
+    return out
+
+
+def time_mechanism(mech, traj, model, repeats):
+    """Median seconds of one `solve_mechanism` call on `traj`, after a warm-up call (build)."""
+    from tripteron_rps.engines.registry import solve_mechanism
+
+    solve_mechanism(mech, traj, model)  # warm-up: imports, MuJoCo's cached model
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        solve_mechanism(mech, traj, model)
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def generic_section(n, repeats):
+    """The mechanism-folder section of bench.md: us/sample of each generic engine on `n` samples.
+
+    One row per mechanism folder with a catalogue trajectory (`generic_trajectories`, refined
+    until it has `n` samples); dof is the number of moving tree joints (Pinocchio's nv), the
+    floor `GENERIC_FLOORS` applies to each engine.
+    """
+    from tripteron_rps.mechanism import load_mechanism
+    from tripteron_rps.mechanism.motion import load_motion
+
+    lines = [GENERIC_HEADING, "", "`solve_mechanism` of each generic engine on the first "
+             f"{n} samples of the folder's catalogue trajectory (refined until it has them), "
+             f"us/sample, median of {repeats} calls after a warm-up call; MuJoCo's model is built "
+             "once (cached), Pinocchio's in every call (a few ms, inside its figure).", "",
+             "| mechanism | dof | closures | samples | pinocchio us/sample | mujoco us/sample "
+             "| floor (us/sample) | mark |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, path in generic_trajectories().items():
+        mech = load_mechanism(name, relative_to=path.parent)
+        traj = first_samples(functools.partial(load_motion, path, mech), n)
+        us = [1e6 * time_mechanism(mech, traj, model, repeats) / len(traj.t)
+              for model in GENERIC_ENGINES]
+        floor = GENERIC_FLOORS.get(name)
+        mark = "" if floor is None else ("ok" if max(us) <= floor else "MISS")
+        lines.append(f"| {name} | {len(mech.joints)} | {len(mech.closures)} | {len(traj.t)} | "
+                     f"{us[0]:.3g} | {us[1]:.3g} | {'' if floor is None else f'{floor:g}'} | "
+                     f"{mark} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
 def long_trajectory(stop, folder):
     """The catalogue's eq. (71) file with its stop time set to `stop` [s], written in `folder`."""
     source = ROOT / "validate" / "trajectories" / BENCH_TRAJECTORIES["tripteron"]
@@ -216,6 +283,8 @@ def main(argv=None):
     p.add_argument("--engine-samples", type=int, default=1_000)
     p.add_argument("--no-validate", action="store_true", help="skip timing `make validate`")
     p.add_argument("--no-long", action="store_true", help="skip the long trajectories")
+    p.add_argument("--no-generic", action="store_true",
+                   help="skip the mechanism folders (generic engines)")
     p.add_argument("--long-only", action="store_true",
                    help="only (re)measure the long trajectories: replace that section of --out")
     p.add_argument("--jobs", type=int, default=os.cpu_count() or 1,
@@ -255,6 +324,8 @@ def main(argv=None):
             ratio = a / rates[(mech, model, "modified")]
             lines.append(f"- {mech}: analytic / {model} = {ratio:.0f}")
     lines += environment_lines(time_environments(args.engine_samples, args.repeats))
+    if not args.no_generic:
+        lines += ["", *generic_section(args.engine_samples, args.repeats)]
     if not args.no_validate:
         wall, status = time_validate()
         mark = "ok" if wall <= VALIDATE_FLOOR else "MISS"
