@@ -19,8 +19,6 @@ leg axis on the slider / upper leg, the `act_*` convention of docs/columns.md).
 
 from __future__ import annotations
 
-import dataclasses
-
 import mujoco
 import numpy as np
 
@@ -257,10 +255,7 @@ def _exact_states(e, params, fine, coarse):
     Returns:
         (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
     """
-    grid, where = rk4.continuation_samples(fine.t[::2], coarse)
-    cut = 2 * grid
-    some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
-                               qdd=fine.qdd[cut])
+    some, where = rk4.continuation_trajectory(fine, coarse)
     kin = e.closed_states(some, _gravity(params, fine))
     return kin["q"][where].copy(), kin["qd"][where].copy()
 

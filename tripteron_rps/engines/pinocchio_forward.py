@@ -34,8 +34,6 @@ Pinocchio engine's own kinematics (`pinocchio.solve_detailed`), never from the a
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pinocchio as pin
 
@@ -175,10 +173,7 @@ def _exact_states(params, fine, variant, coarse):
     Returns:
         (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
     """
-    grid, where = rk4.continuation_samples(fine.t[::2], coarse)
-    cut = 2 * grid
-    some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
-                               qdd=fine.qdd[cut])
+    some, where = rk4.continuation_trajectory(fine, coarse)
     kin = pin_engine.solve_detailed(params, some, variant)
     return kin.q[where].copy(), kin.v[where].copy()
 

@@ -21,6 +21,8 @@ forces, so the drift of one replay over the whole trajectory grows exponentially
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 T_END_SLACK = 1e-12  # [s] a coarse sample at t_end within this counts as <= t_end
@@ -114,6 +116,24 @@ def continuation_samples(t_coarse, coarse):
     stride = max(1, int(round(CONTINUATION_STEP / h)))
     grid = np.union1d(np.arange(0, coarse[-1] + 1, stride), coarse)
     return grid, np.searchsorted(grid, coarse)
+
+
+def continuation_trajectory(fine, coarse):
+    """The samples of `fine` an engine closes to reach the coarse restart samples `coarse`.
+
+    Args:
+        fine: Trajectory on the half-step grid (the coarse grid is ``fine.t[::2]``).
+        coarse: Sorted restart samples (indices into the coarse grid), shape (W,).
+
+    Returns:
+        (some, where): the trajectory of `continuation_samples`' grid, and the position of
+        each restart sample in it, shape (W,).
+    """
+    grid, where = continuation_samples(fine.t[::2], coarse)
+    cut = 2 * grid
+    some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
+                               qdd=fine.qdd[cut])
+    return some, where
 
 
 def rkmk4_step(rate, integrate, q, v, h, u0, u_half, u1):
