@@ -107,3 +107,12 @@ def test_installed_wheel_solves_outside_the_checkout(installed):
         assert list(got.columns) == list(want.columns)
         # %.17g round-trips every float64: the same code on the same files gives the same bits
         assert np.array_equal(got.to_numpy(), want.to_numpy()), model
+
+
+def test_installed_wheel_finds_the_catalogues_mechanism_folders(installed):
+    """A mechanism folder of the catalogue is found by name in the installed package data."""
+    site, work = installed
+    proc = subprocess.run([sys.executable, "-m", "tripteron_rps", "check", "5bar_linkage_iso3d"],
+                          cwd=work, env=_env(site), capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert "usable" in proc.stdout

@@ -17,12 +17,13 @@ from types import MappingProxyType
 
 import numpy as np
 
+from .. import params
 from ..errors import InputError
 from ..files import load_yaml_with_lines, read_text
 from .urdf_tree import MOVING_TYPES, JointSpec, Tree  # noqa: F401  (MOVING_TYPES re-exported)
 
-#: The catalogue: ``models/<name>/robot.yaml``.
-MODELS_DIR = Path(__file__).resolve().parent.parent.parent / "models"
+#: The catalogue, ``models/<name>/robot.yaml``: the installed package data or the checkout's.
+MODELS_DIR = params.MODELS_DIR
 
 #: Closure kinds (section 9): frames C_A, C_B with ``3d`` origins coincide, ``6d`` frames
 #: coincide, ``revolute`` origins coincide and z axes aligned, ``universal`` origins coincide
