@@ -24,6 +24,7 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
+from tripteron_cases import SHORT_EQ71_TOML
 
 from tripteron_rps import cli, output
 from validate import reportdir
@@ -31,16 +32,7 @@ from validate.__main__ import main
 from validate.reportdir import MARKER, ReportsFolder
 
 ROOT = Path(__file__).resolve().parent.parent
-SHORT = """mechanism = "tripteron"
-[time]
-start = 0.0
-stop = 0.2
-step = 0.002
-[motion]
-X = "0.7 + 0.1*sin(4*t)"
-Y = "0.4 + 0.1*sin(2*t)"
-Z = "0.2 + 0.1*sin(2*t)"
-"""
+SHORT = SHORT_EQ71_TOML
 ENV = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
 
 

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from tripteron_cases import SHORT_EQ71_TOML
 
 from validate.__main__ import main
 from validate.compare import compare_tables
@@ -16,17 +17,7 @@ from validate.reportdir import MARKER
 from validate.runner import perturbed
 
 ROOT = Path(__file__).resolve().parent.parent
-SHORT = """mechanism = "tripteron"
-description = "short piece of eq. (71) for the harness tests"
-[time]
-start = 0.0
-stop = 0.2
-step = 0.002
-[motion]
-X = "0.7 + 0.1*sin(4*t)"
-Y = "0.4 + 0.1*sin(2*t)"
-Z = "0.2 + 0.1*sin(2*t)"
-"""
+SHORT = SHORT_EQ71_TOML
 
 
 @pytest.fixture

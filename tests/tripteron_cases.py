@@ -30,6 +30,18 @@ TOL_FD = 1e-8  # [SI]
 TOL_EXACT = 1e-12  # [SI]
 H_FD = 1e-3  # [s]
 LIMBS = ("x", "y", "z")
+#: A 0.2 s piece of eq. (71) as a TOML trajectory file, for the harness tests.
+SHORT_EQ71_TOML = """mechanism = "tripteron"
+description = "short piece of eq. (71) for the harness tests"
+[time]
+start = 0.0
+stop = 0.2
+step = 0.002
+[motion]
+X = "0.7 + 0.1*sin(4*t)"
+Y = "0.4 + 0.1*sin(2*t)"
+Z = "0.2 + 0.1*sin(2*t)"
+"""
 
 
 def params(**changes):

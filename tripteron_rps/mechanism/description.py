@@ -20,7 +20,7 @@ import numpy as np
 from .. import params
 from ..errors import InputError
 from ..files import load_yaml_with_lines, read_text
-from .urdf_tree import MOVING_TYPES, JointSpec, Tree  # noqa: F401  (MOVING_TYPES re-exported)
+from .urdf_tree import MOVING_TYPES, JointSpec, Tree, _frozen  # noqa: F401  (MOVING_TYPES re-exported)
 
 #: The catalogue, ``models/<name>/robot.yaml``: the installed package data or the checkout's.
 MODELS_DIR = params.MODELS_DIR
@@ -35,12 +35,6 @@ WRENCH = ("fx", "fy", "fz", "mx", "my", "mz")
 _COLLECTION_KEYS = ("closed_loop", "type", "name_mot")
 _PROJECT_KEYS = ("name", "description", "urdf", "xacro_args", "gravity",
                  "initial_configuration", "locked_joints", "analytic")
-
-
-def _frozen(array):
-    array = np.array(array, dtype=float)
-    array.setflags(write=False)
-    return array
 
 
 @dataclass(frozen=True)
