@@ -176,6 +176,46 @@ def torque_virtual_work(states: dict, gravity) -> np.ndarray:
                for link, s in states.items() if link in LINKS)
 
 
+def coupler_rocker_forces(P: dict, states: dict, gravity, column, rocker_coef) -> dict:
+    """Newton-Euler of the coupler and the rocker with one scalar unknown mu beside the force.
+
+    Unknowns: the force f [N] of the coupler on the rocker at B and a scalar mu whose moment
+    on the coupler about A is ``column * mu`` (a universal joint's moment, or a lock's torque).
+    Rows: the coupler's moments about A (3) and the rocker's about its pivot axis y (1), where
+    mu enters with `rocker_coef`. Then the crank pin, rocker pivot and crank pivot forces.
+
+    Args:
+        P: the parameters; states: `link_states` plus ``"loop"``; gravity: (3,) [m/s^2].
+        column: (N, 3) the direction of mu in the coupler's moment rows.
+        rocker_coef: (N,) or scalar: mu's coefficient in the rocker's row.
+
+    Returns:
+        ``f``, ``mu`` (N,), ``f_a`` (crank on coupler at A), ``f_d`` (base on rocker at B0),
+        ``m_d`` (base on rocker about B0, without mu's share), ``f_o`` and ``m_o`` (base on crank
+        about O, without mu's share), ``w`` (B - B0) [SI].
+    """
+    g = np.asarray(gravity, dtype=float)
+    cr, co, ro, jets = states["crank"], states["coupler"], states["rocker"], states["loop"]
+    A, B = jets["A"][0], jets["B"][0]
+    B0 = rocker_pivot(P)
+    m2a, m3b0 = moment_about(co, A, g), moment_about(ro, B0, g)
+    delta, w = B - A, B - B0
+    M = np.zeros((A.shape[0], 4, 4))
+    M[:, 0, 1], M[:, 0, 2], M[:, 1, 2] = -delta[:, 2], delta[:, 1], -delta[:, 0]  # [delta]x
+    M[:, 1, 0], M[:, 2, 0], M[:, 2, 1] = delta[:, 2], -delta[:, 1], delta[:, 0]
+    M[:, :3, 3] = column
+    M[:, 3, :3] = np.cross(Y_AXIS, w)
+    M[:, 3, 3] = rocker_coef
+    rhs = np.concatenate([-m2a, (m3b0 @ Y_AXIS)[:, None]], axis=1)
+    x = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
+    f, mu = x[:, :3], x[:, 3]
+    f_a = co["m"] * (co["a"] - g) + f
+    f_o = cr["m"] * (cr["a"] - g) + f_a
+    return {"f": f, "mu": mu, "f_a": f_a, "f_d": ro["m"] * (ro["a"] - g) - f,
+            "m_d": m3b0 - np.cross(w, f), "f_o": f_o,
+            "m_o": moment_about(cr, np.zeros(3), g) + np.cross(A, f_a), "w": w}
+
+
 def wrench_columns(wrenches: dict) -> dict[str, np.ndarray]:
     """``{name: (force (N, 3), moment (N, 3))}`` -> ``{name_fx: ..., name_mz: ...}`` (section 9)."""
     cols = {}

@@ -69,28 +69,13 @@ def newton_euler(P: dict, states: dict, gravity) -> dict:
         each of the three hinges), "rocker_pivot": base on rocker about B0, "crank_pivot":
         base on crank about O, "lock": lock torque [N m] (N,) on ball_x's child, about e}``.
     """
-    g = np.asarray(gravity, dtype=float)
-    cr, co, ro, jets = states["crank"], states["coupler"], states["rocker"], states["loop"]
-    A, B, u = jets["A"][0], jets["B"][0], jets["u"]
-    B0 = sf.rocker_pivot(P)
-    m2a, m3b0 = sf.moment_about(co, A, g), sf.moment_about(ro, B0, g)
-    delta, w = B - A, B - B0
-    M = np.zeros((A.shape[0], 4, 4))                    # unknowns (f, lock): eq. (R10)
-    M[:, 0, 1], M[:, 0, 2], M[:, 1, 2] = -delta[:, 2], delta[:, 1], -delta[:, 0]  # [delta]x
-    M[:, 1, 0], M[:, 2, 0], M[:, 2, 1] = delta[:, 2], -delta[:, 1], delta[:, 0]
-    M[:, :3, 3] = -u
-    M[:, 3, :3] = np.cross(sf.Y_AXIS, w)
-    rhs = np.concatenate([-m2a, (m3b0 @ sf.Y_AXIS)[:, None]], axis=1)
-    x = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
-    f, lock = x[:, :3], x[:, 3]
+    u = states["loop"]["u"]  # the locked hinge's axis: eq. (R10)
+    r = sf.coupler_rocker_forces(P, states, gravity, -u, 0.0)           # eq. (R10)-(R12)
+    lock = r["mu"]
     m_a = lock[:, None] * u                              # eq. (R9)
-    f_a = co["m"] * (co["a"] - g) + f                    # eq. (R11)
-    f_d = ro["m"] * (ro["a"] - g) - f                    # eq. (R11)
-    m_d = m3b0 - np.cross(w, f)                          # eq. (R11)
-    f_o = cr["m"] * (cr["a"] - g) + f_a                  # eq. (R12)
-    m_o = sf.moment_about(cr, np.zeros(3), g) + np.cross(A, f_a) + m_a  # eq. (R12)
-    return {"loop1": (f, 0.0 * f), "ball": (f_a, m_a), "rocker_pivot": (f_d, m_d),
-            "crank_pivot": (f_o, m_o), "lock": lock}
+    return {"loop1": (r["f"], 0.0 * r["f"]), "ball": (r["f_a"], m_a),
+            "rocker_pivot": (r["f_d"], r["m_d"]),                          # eq. (R11)
+            "crank_pivot": (r["f_o"], r["m_o"] + m_a), "lock": lock}      # eq. (R12)
 
 
 def solve(mechanism, trajectory) -> pd.DataFrame:

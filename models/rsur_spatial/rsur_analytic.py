@@ -63,28 +63,12 @@ def newton_euler(P: dict, states: dict, gravity) -> dict[str, tuple[np.ndarray, 
         ``{"loop1": coupler on rocker about B, "ball": crank on coupler about A,
         "rocker_pivot": base on rocker about B0, "crank_pivot": base on crank about O}``.
     """
-    g = np.asarray(gravity, dtype=float)
-    cr, co, ro, jets = states["crank"], states["coupler"], states["rocker"], states["loop"]
-    A, B, n = jets["A"][0], jets["B"][0], jets["n"]
-    B0 = sf.rocker_pivot(P)
-    m2a, m3b0 = sf.moment_about(co, A, g), sf.moment_about(ro, B0, g)
-    delta, w = B - A, B - B0
-    M = np.zeros((A.shape[0], 4, 4))                    # unknowns (f, mu): eq. (S9)
-    M[:, 0, 1], M[:, 0, 2], M[:, 1, 2] = -delta[:, 2], delta[:, 1], -delta[:, 0]  # [delta]x
-    M[:, 1, 0], M[:, 2, 0], M[:, 2, 1] = delta[:, 2], -delta[:, 1], delta[:, 0]
-    M[:, :3, 3] = n
-    M[:, 3, :3] = np.cross(sf.Y_AXIS, w)
-    M[:, 3, 3] = n @ sf.Y_AXIS
-    rhs = np.concatenate([-m2a, (m3b0 @ sf.Y_AXIS)[:, None]], axis=1)
-    x = np.linalg.solve(M, rhs[:, :, None])[:, :, 0]
-    f, m = x[:, :3], x[:, 3:] * n                       # universal joint: moment along n
-    f_a = co["m"] * (co["a"] - g) + f                    # eq. (S10)
-    f_d = ro["m"] * (ro["a"] - g) - f                    # eq. (S11)
-    m_d = m3b0 - np.cross(w, f) - m                      # eq. (S11)
-    f_o = cr["m"] * (cr["a"] - g) + f_a                  # eq. (S12)
-    m_o = sf.moment_about(cr, np.zeros(3), g) + np.cross(A, f_a)  # eq. (S12)
-    return {"loop1": (f, m), "ball": (f_a, 0.0 * f_a), "rocker_pivot": (f_d, m_d),
-            "crank_pivot": (f_o, m_o)}
+    n = states["loop"]["n"]  # the universal joint's moment axis: eq. (S9)
+    r = sf.coupler_rocker_forces(P, states, gravity, n, n @ sf.Y_AXIS)   # eq. (S9)-(S12)
+    f, m = r["f"], r["mu"][:, None] * n               # universal joint: moment along n
+    return {"loop1": (f, m), "ball": (r["f_a"], 0.0 * r["f_a"]),
+            "rocker_pivot": (r["f_d"], r["m_d"] - m),                     # eq. (S11)
+            "crank_pivot": (r["f_o"], r["m_o"])}                          # eq. (S12)
 
 
 def solve(mechanism, trajectory) -> pd.DataFrame:
