@@ -18,6 +18,7 @@ import numpy as np
 from ..engines import modelgen
 from ..params import load_params
 from ..trajectory import Trajectory
+from . import papers_rps
 from .description import MODELS_DIR
 
 #: Closure kinds of the engines' `Closure` as section-9 kinds.
@@ -69,11 +70,17 @@ def rail_trajectory(params, traj, variant="modified"):
                       gravity=traj.gravity, source=traj.source, name=traj.name)
 
 
-def write(models_dir=MODELS_DIR):
-    """Write both variants' folders under `models_dir`."""
+def generated_folders():
+    """Every paper folder's files: dict folder name -> (robot.urdf text, robot.yaml text)."""
     params = load_params("tripteron")
-    for variant, folder in FOLDERS.items():
-        urdf, yaml_text = tripteron_files(params, variant)
+    out = {folder: tripteron_files(params, variant) for variant, folder in FOLDERS.items()}
+    out[papers_rps.FOLDER] = papers_rps.rps_files(load_params("rps"))
+    return out
+
+
+def write(models_dir=MODELS_DIR):
+    """Write the Tripteron's two folders and the 3-RPS's under `models_dir`."""
+    for folder, (urdf, yaml_text) in generated_folders().items():
         out = models_dir / folder
         out.mkdir(parents=True, exist_ok=True)
         (out / "robot.urdf").write_text(urdf)
