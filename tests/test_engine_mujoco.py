@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 
 from tripteron_rps.columns import COLUMNS, column_groups
-from tripteron_rps.engines import mjcf
+from tripteron_rps.engines import mjcf, modelgen
 from tripteron_rps.engines import mujoco as mj
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.params import load_params
@@ -78,9 +78,9 @@ def _inertia_about(m, d, bodies, point, axes):
 
 @pytest.mark.parametrize("mech,variant", VARIANTS)
 def test_generated_mjcf_current(params, mech, variant):
-    """models/generated/<name>.xml is what mjcf.py builds from the yaml (run `make models`)."""
+    """models/<mech>/generated/<name>.xml is what mjcf.py builds from the yaml (make models)."""
     name = next(n for n, mv in mjcf.MJCF_FILES.items() if mv == (mech, variant))
-    text = (ROOT / "models" / "generated" / name).read_text()
+    text = modelgen.generated_path(name).read_text()
     assert text == mjcf.mjcf_text(params[mech], variant), f"{name} is stale: run make models"
 
 

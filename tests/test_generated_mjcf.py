@@ -17,20 +17,21 @@ import mujoco
 import numpy as np
 import pytest
 
-GENERATED = Path(__file__).resolve().parent.parent / "models" / "generated"
+MODELS = Path(__file__).resolve().parent.parent / "models"
 N_STEPS = 100
 
 
 def mjcf_files() -> list[Path]:
     """The MJCF documents (root element <mujoco>) among the generated models."""
-    return sorted(p for p in GENERATED.glob("*.xml") if ET.parse(p).getroot().tag == "mujoco")
+    return sorted(p for p in MODELS.glob("*/generated/*.xml")
+                  if ET.parse(p).getroot().tag == "mujoco")
 
 
 def test_generated_mjcf_exist():
     """Both mechanisms have a generated MJCF (one per Tripteron variant allowed)."""
     names = " ".join(p.name for p in mjcf_files())
     for mechanism in ("tripteron", "rps"):
-        assert mechanism in names, f"no generated MJCF for {mechanism} in {GENERATED}: {names}"
+        assert mechanism in names, f"no generated MJCF for {mechanism} in {MODELS}: {names}"
 
 
 @pytest.mark.parametrize("path", mjcf_files(), ids=lambda p: p.name)

@@ -15,7 +15,7 @@ from tripteron_rps import InputError, load_trajectory
 from tripteron_rps.trajectory import MAX_SAMPLES, peek_mechanism
 
 ROOT = Path(__file__).resolve().parent.parent
-PARAMS = (ROOT / "models" / "tripteron.yaml").read_text()
+PARAMS = (ROOT / "models" / "tripteron" / "tripteron.yaml").read_text()
 HEAD = 'mechanism = "tripteron"\n[time]\nstart = 0.0\nstop = 0.5\nstep = 0.01\n[motion]\n'
 # 9 levels of 9 aliases: 9**9 (387 million) nodes once expanded, from 400 bytes
 BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(

@@ -61,14 +61,14 @@ def _generated():
 
 @pytest.mark.parametrize("name", sorted(modelgen.URDF_FILES))
 def test_generated_urdf_is_current(name):
-    """models/generated/*.urdf is what modelgen makes from the yaml now (make models)."""
-    committed = (modelgen.GENERATED_DIR / name).read_text()
+    """models/<mech>/generated/*.urdf is what modelgen makes from the yaml now (make models)."""
+    committed = modelgen.generated_path(name).read_text()
     assert committed == _generated()[name], f"{name} is stale: run make models"
 
 
 @pytest.mark.parametrize("name", sorted(modelgen.URDF_FILES))
 def test_urdf_is_one_tree_without_loops(name):
-    robot = modelgen.check_urdf((modelgen.GENERATED_DIR / name).read_text())
+    robot = modelgen.check_urdf(modelgen.generated_path(name).read_text())
     assert len(robot.robot.joints) == len(robot.link_map) - 1, name
 
 

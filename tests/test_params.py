@@ -7,7 +7,7 @@ import pytest
 import yaml
 
 from tripteron_rps import InputError, load_params
-from tripteron_rps.params import MODELS_DIR
+from tripteron_rps.params import param_file
 
 
 def test_tripteron_values_match_issue_table():
@@ -46,7 +46,7 @@ def test_with_gravity_copies():
 
 
 def _edited(tmp_path, mechanism, edit):
-    data = yaml.safe_load((MODELS_DIR / f"{mechanism}.yaml").read_text())
+    data = yaml.safe_load(param_file(mechanism).read_text())
     edit(data)
     path = tmp_path / "bad.yaml"
     path.write_text(yaml.safe_dump(data))

@@ -370,7 +370,7 @@ def traj(tmp_path):
 def test_out_equal_to_an_input_is_refused(traj, tmp_path, capsys):
     """The trajectory itself, a link to it, a hard link to it, the parameter file."""
     params = tmp_path / "p.yaml"
-    params.write_bytes((ROOT / "models" / "tripteron.yaml").read_bytes())
+    params.write_bytes((ROOT / "models" / "tripteron" / "tripteron.yaml").read_bytes())
     (tmp_path / "soft.toml").symlink_to(traj)
     os.link(traj, tmp_path / "hard.toml")
     before = traj.read_bytes(), params.read_bytes()

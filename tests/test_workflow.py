@@ -226,7 +226,7 @@ def test_params_file_replaces_the_catalogues(tmp_path, capsys, monkeypatch):
     (tmp_path / "s.toml").write_text(SHORT)
     table = solve(load_params("tripteron"), load_trajectory("s.toml"))
     table[["t", "act_x", "act_y", "act_z"]].to_csv("m.csv", index=False, float_format="%.17g")
-    yaml = (ROOT / "models" / "tripteron.yaml").read_text()
+    yaml = (ROOT / "models" / "tripteron" / "tripteron.yaml").read_text()
     assert "mass: {value: 0.75, unit: kg" in yaml and len(TRIPTERON_COLUMNS) == 61
     (tmp_path / "heavy.yaml").write_text(yaml.replace("mass: {value: 0.75, unit: kg",
                                                       "mass: {value: 0.7575, unit: kg"))
@@ -236,7 +236,7 @@ def test_params_file_replaces_the_catalogues(tmp_path, capsys, monkeypatch):
     df = read_results((tmp_path / "heavy" / "results.csv").read_text())
     assert list(df.quantity) == ["act"] and 0.01 < df.max_abs[0] < 0.2
     capsys.readouterr()
-    (tmp_path / "rps.yaml").write_text((ROOT / "models" / "rps.yaml").read_text())
+    (tmp_path / "rps.yaml").write_text((ROOT / "models" / "rps" / "rps.yaml").read_text())
     assert main([*args, "--reports", "x", "--params", "rps.yaml"]) == 2
     assert ("error: rps.yaml: parameters for 'rps' (--params), the trajectory s.toml is for "
             "'tripteron'") in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Parameter files (`models/<mechanism>.yaml`) loaded into frozen, self-checking dataclasses.
+"""Parameter files (`models/<mech>/<mech>.yaml`) loaded into frozen, self-checking dataclasses.
 
 Each yaml entry is a mapping ``{value, unit, source}``; the unit is checked against the one the
 code expects, so a file in other units fails loudly instead of silently scaling the physics.
@@ -20,6 +20,8 @@ from .files import load_yaml
 _PACKAGE = Path(__file__).resolve().parent
 MODELS_DIR = next((d for d in (_PACKAGE / "models", _PACKAGE.parent / "models") if d.is_dir()),
                   _PACKAGE.parent / "models")
+#: The papers' mechanisms: each has its folder models/<name>/ with its parameter file in it.
+PAPER_MECHANISMS = ("tripteron", "rps")
 MAX_GRAVITY = 1e3  # [m/s^2] largest gravity magnitude accepted (about 100 g)
 
 
@@ -383,11 +385,17 @@ def _rps(r):
 _BUILDERS = {"tripteron": _tripteron, "rps": _rps}
 
 
+def param_file(mechanism):
+    """The parameter file of a paper's mechanism: ``models/<mechanism>/<mechanism>.yaml``."""
+    return MODELS_DIR / mechanism / f"{mechanism}.yaml"
+
+
 def load_params(name_or_path):
     """Load a parameter file.
 
     Args:
-        name_or_path: ``"tripteron"``, ``"rps"`` (the files in `models/`) or a path to a yaml file.
+        name_or_path: ``"tripteron"``, ``"rps"`` (`param_file`: ``models/<name>/<name>.yaml``)
+            or a path to a yaml file.
 
     Returns:
         TripteronParams or RpsParams, by the file's ``mechanism`` key.
@@ -397,7 +405,7 @@ def load_params(name_or_path):
     """
     path = Path(name_or_path)
     if str(name_or_path) in _BUILDERS:
-        path = MODELS_DIR / f"{name_or_path}.yaml"
+        path = param_file(str(name_or_path))
     data = load_yaml(path)
     mechanism = data.get("mechanism") if isinstance(data, dict) else None
     if not isinstance(mechanism, str) or mechanism not in _BUILDERS:

@@ -25,7 +25,7 @@ import numpy as np
 
 from tripteron_rps import load_params, solve_array, workspace
 from tripteron_rps.errors import TripteronRpsError
-from tripteron_rps.params import MODELS_DIR
+from tripteron_rps.params import param_file
 from tripteron_rps.trajectory import Trajectory
 
 MODELS = ("analytic", "pinocchio", "mujoco")
@@ -38,7 +38,7 @@ FOLD_TARGET = np.array([0.25, 0.25, 0.161])  # [m] 3-RPS legs whose straight pat
 
 def unchecked_params(mechanism, folder):
     """The parameter file of `mechanism` with ``singular_tol`` = 1e-300, loaded from `folder`."""
-    text = (MODELS_DIR / f"{mechanism}.yaml").read_text()
+    text = param_file(mechanism).read_text()
     head, rest = text.split("singular_tol:", 1)
     value_line = rest.split("\n")[1]
     rest = rest.replace(value_line, "  value: 1.0e-300", 1)

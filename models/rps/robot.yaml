@@ -2,7 +2,7 @@
 closed_loop: [[sp_2_A, sp_2_B], [sp_3_A, sp_3_B]]
 type: [3d, 3d]
 name_mot: [pu_1, pu_2, pu_3]
-name: rps
+name: rps_folder
 description: "3-RPS: the engines' legs, the platform on leg 1's ball (three revolutes), balls 2 and 3 as 3d closures"
 gravity: [0.0, 0.0, -9.81]
 initial_configuration:  # the level home pose (modelgen.rps_home), ball angles 0

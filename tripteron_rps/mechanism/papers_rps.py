@@ -25,6 +25,8 @@ from ..trajectory import Trajectory
 
 #: Section-9 folder of the 3-RPS.
 FOLDER = "rps"
+#: The folder's `name` (reports, tables): not "rps", the special engines' mechanism name.
+NAME = "rps_folder"
 #: Actuated joints of the folder, leg order.
 ACTUATED = ("pu_1", "pu_2", "pu_3")
 #: The ball of leg 1 as three revolutes (joint name, axis in upper_1's frame).
@@ -87,7 +89,7 @@ def rps_files(params):
         "closed_loop: [[sp_2_A, sp_2_B], [sp_3_A, sp_3_B]]",
         "type: [3d, 3d]",
         f"name_mot: [{', '.join(ACTUATED)}]",
-        f"name: {FOLDER}",
+        f"name: {NAME}",
         'description: "3-RPS: the engines\' legs, the platform on leg 1\'s ball (three '
         'revolutes), balls 2 and 3 as 3d closures"',
         f"gravity: [0.0, 0.0, {-params.gravity!r}]",
@@ -105,5 +107,5 @@ def leg_trajectory(params, traj):
     singularity) is applied first, so the folder refuses the poses every model refuses.
     """
     check_workspace(params, traj.t, traj.q, traj.qd, traj.qdd)
-    return Trajectory(FOLDER, ACTUATED, traj.t, traj.q - params.upper.length, traj.qd, traj.qdd,
+    return Trajectory(NAME, ACTUATED, traj.t, traj.q - params.upper.length, traj.qd, traj.qdd,
                       gravity=traj.gravity, source=traj.source, name=traj.name)
