@@ -9,11 +9,11 @@ import numpy as np
 import pandas as pd
 
 from .blas import single_thread
-from .choices import MODELS, VARIANTS
+from .choices import CORES, MODELS, VARIANTS
 from .columns import COLUMNS
 from .errors import InputError, TripteronRpsError
 
-__all__ = ["MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_detailed"]
+__all__ = ["CORES", "MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_detailed"]
 _ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
 
 
@@ -69,12 +69,20 @@ def _engine_run(params, traj, model, variant):
     return table, names, values, mujoco.report_line(rep)
 
 
-def solve_array(params, traj, model="analytic", variant="modified"):
+def solve_array(params, traj, model="analytic", variant="modified", core="special"):
     """Like `solve`, but return the bare array, shape (N, len(COLUMNS[mechanism]))."""
     _check(params, traj, model, variant)
+    if core not in CORES:
+        raise InputError(f"unknown core {core!r} (one of {', '.join(CORES)})")
+    if core == "generic" and model == "analytic":
+        raise InputError("core 'generic' is an engine's: use --model pinocchio or mujoco")
     try:
         with single_thread():
-            if model == "analytic":
+            if core == "generic":
+                from .mechanism.paper_columns import solve_generic
+
+                out = solve_generic(params, traj, model, variant)
+            elif model == "analytic":
                 out = importlib.import_module(_ANALYTIC[traj.mechanism]).solve(params, traj)
             else:
                 out = _module(model).solve(params, traj, variant=variant)
@@ -83,7 +91,7 @@ def solve_array(params, traj, model="analytic", variant="modified"):
     return _finite(out, traj, model)
 
 
-def solve(params, traj, model="analytic", variant="modified"):
+def solve(params, traj, model="analytic", variant="modified", core="special"):
     """Solve the inverse dynamics of a trajectory with one model.
 
     Args:
@@ -92,6 +100,9 @@ def solve(params, traj, model="analytic", variant="modified"):
         model: ``"analytic"`` (the paper's model, corrected), ``"pinocchio"`` or ``"mujoco"``.
         variant: ``"modified"`` (the paper's fully constrained Tripteron) or ``"original"``
             (the over-constrained Tripteron, engines only).
+        core: Engines: ``"special"`` (the papers' engines, default) or ``"generic"`` (the
+            generic core on the section-9 folder `models/<mech>/`, its columns mapped to
+            these: `mechanism.paper_columns`; the same table to round-off).
 
     Returns:
         pandas.DataFrame with the columns of docs/columns.md, one row per sample.
@@ -100,7 +111,8 @@ def solve(params, traj, model="analytic", variant="modified"):
         TripteronRpsError: bad input, or a pose outside the workspace / singular (its time and
             limb named).
     """
-    return pd.DataFrame(solve_array(params, traj, model, variant), columns=COLUMNS[traj.mechanism])
+    return pd.DataFrame(solve_array(params, traj, model, variant, core),
+                        columns=COLUMNS[traj.mechanism])
 
 
 @dataclass(frozen=True)

@@ -10,7 +10,7 @@ import argparse
 import os
 import sys
 
-from .choices import MODELS, VARIANTS
+from .choices import CORES, MODELS, VARIANTS
 from .errors import TripteronRpsError, install_warning_lines, one_line
 from .output import FULL_PRECISION
 
@@ -45,6 +45,9 @@ def _parser():
     p.add_argument("--model", default=None,
                    help=f"{', '.join(MODELS)} (default analytic; pinocchio for a mechanism folder)")
     p.add_argument("--variant", choices=VARIANTS, default="modified")
+    p.add_argument("--core", choices=CORES, default="special",
+                   help="engines: special (the papers' engines, default: faster) or generic (the "
+                   "generic core on the section-9 folder models/<mechanism>/, the same table)")
     p.add_argument("--params", default=None,
                    help="parameter yaml (default: models/<mechanism>.yaml)")
     p.add_argument("--precision", type=_precision, default=FULL_PRECISION, metavar="N",
@@ -71,9 +74,10 @@ def _solve_mechanism(args):
     from .mechanism.motion import load_motion
 
     mech = load_mechanism(args.mechanism)
-    if args.variant != "modified" or args.params is not None or args.report or args.state:
-        raise TripteronRpsError("--variant, --params, --report and --state apply to tripteron "
-                                "and rps only")
+    if (args.variant != "modified" or args.params is not None or args.report or args.state
+            or args.core != "special"):
+        raise TripteronRpsError("--variant, --params, --core, --report and --state apply to "
+                                "tripteron and rps only")
     traj = load_motion(args.trajectory, mech)
     return solve_mechanism(mech, traj, model=args.model or "pinocchio")
 
@@ -91,6 +95,9 @@ def _solve(args):
     if args.model not in MODELS:
         raise TripteronRpsError(f"unknown model {args.model!r} (one of {', '.join(MODELS)})")
 
+    if args.core == "generic" and (args.model == "analytic" or args.state or args.report):
+        raise TripteronRpsError("--core generic: an engine's table only (--model pinocchio or "
+                                "mujoco, without --state or --report)")
     if args.state and args.model == "analytic":
         raise TripteronRpsError("--state: the analytical models give no engine tree state; "
                                 "use --model pinocchio or --model mujoco")
@@ -100,7 +107,7 @@ def _solve(args):
     traj = load_trajectory(args.trajectory, mechanism=args.mechanism)
     with progress.bars(sys.stderr.isatty()):
         if args.model == "analytic" or not (args.state or args.report):
-            return solve(params, traj, model=args.model, variant=args.variant)
+            return solve(params, traj, model=args.model, variant=args.variant, core=args.core)
         sol = solve_detailed(params, traj, model=args.model, variant=args.variant)
     if args.report:
         print(f"info: {sol.report}", file=sys.stderr)

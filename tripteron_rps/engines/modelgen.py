@@ -122,13 +122,13 @@ def _mappings(params, variant):
     return out
 
 
-def _same(a, b):
+def same_params(a, b):
     """Field-by-field equality of parameter dataclasses (numpy arrays compared exactly)."""
     if dataclasses.is_dataclass(a):
-        return type(a) is type(b) and all(_same(getattr(a, f.name), getattr(b, f.name))
+        return type(a) is type(b) and all(same_params(getattr(a, f.name), getattr(b, f.name))
                                           for f in dataclasses.fields(a))
     if isinstance(a, tuple | list):
-        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+        return len(a) == len(b) and all(same_params(x, y) for x, y in zip(a, b, strict=True))
     if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
         return np.array_equal(a, b)
     return a == b
@@ -149,7 +149,7 @@ def urdf_string(params, variant="modified"):
     if not params.source:
         raise InputError("parameters without a source file cannot generate a URDF")
     # The xacro reads the yaml itself: parameters changed in code would be silently ignored.
-    if not _same(load_params(params.source).with_gravity(params.gravity), params):
+    if not same_params(load_params(params.source).with_gravity(params.gravity), params):
         raise InputError("the parameters differ from their yaml file; the engine models are "
                          "built from the file: write the changed values to a yaml file",
                          file=params.source)
