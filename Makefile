@@ -48,7 +48,7 @@ validate: $(STAMP) ## run every trajectory through every model, write reports/, 
 check: $(STAMP) ## fail when the committed reports/ are stale
 	$(PY) -m validate --check
 
-models: $(STAMP) ## regenerate models/generated/ (URDF, MJCF) from the yaml parameter files
+models: $(STAMP) ## regenerate models/<mech>/generated/ (URDF, MJCF) and the papers' section-9 folders from the yaml files
 	$(PY) -m tripteron_rps.engines.modelgen
 
 bench: $(STAMP) ## time the models (Python API and make's environment), write reports/bench.md

@@ -122,7 +122,7 @@ def test_state_columns_are_the_engine_tree_state(run_cli, short, tmp_path, model
         central = (x[2:] - x[:-2]) / (2 * STEP)
         assert np.max(np.abs(central - dx[1:-1])) < 1e-4 * max(1.0, np.max(np.abs(dx)))
     # the sliders are the actuated joints: their rate is the input rate along the rail
-    # (rail axes are the world axes in models/tripteron.yaml)
+    # (rail axes are the world axes in models/tripteron/tripteron.yaml)
     traj = tr.load_trajectory(short("tripteron"))
     assert np.allclose(table[["qd_rail_x", "qd_rail_y", "qd_rail_z"]].to_numpy(), traj.qd,
                        rtol=0, atol=1e-12)

@@ -1,4 +1,4 @@
-"""Every MJCF in `models/generated/` compiles and steps 100 steps without any MuJoCo warning.
+"""Every MJCF in `models/<mech>/generated/` compiles and steps 100 steps without any MuJoCo warning.
 
 As MuJoCo Menagerie's `test/model_test.py`: a model that MuJoCo flags while simulating is not
 a model to trust for inverse dynamics. The warnings (`mjtWarning`) are a bad inertia (not

@@ -49,7 +49,7 @@ def _parser():
                    help="engines: special (the papers' engines, default: faster) or generic (the "
                    "generic core on the section-9 folder models/<mechanism>/, the same table)")
     p.add_argument("--params", default=None,
-                   help="parameter yaml (default: models/<mechanism>.yaml)")
+                   help="parameter yaml (default: models/<mechanism>/<mechanism>.yaml)")
     p.add_argument("--precision", type=_precision, default=FULL_PRECISION, metavar="N",
                    help="significant digits of the numbers written (default 17: full, "
                    "every value reads back exactly)")

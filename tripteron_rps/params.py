@@ -95,7 +95,7 @@ class TripteronLimb:
 
 @dataclass(frozen=True)
 class TripteronParams:
-    """Every parameter of the Tripteron (models/tripteron.yaml: paper Table 1 corrected).
+    """Every parameter of the Tripteron (models/tripteron/tripteron.yaml: paper Table 1 corrected).
 
     Attributes:
         limbs: The x, y, z limbs, in that order.

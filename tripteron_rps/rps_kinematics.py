@@ -1,6 +1,6 @@
 """3-RPS forward kinematics from the leg lengths: pose, velocities and accelerations.
 
-Geometry (models/rps.yaml, docs/columns.md): leg k joins the base revolute centre A_k
+Geometry (models/rps/rps.yaml, docs/columns.md): leg k joins the base revolute centre A_k
 (axis u_k, tangent to the base circle) to the ball centre ``B_k = p + R b_k`` of the platform
 (b_k in the platform frame, R the platform frame in the world), with length ``d_k = |B_k - A_k|``
 and its axis ``x_k = (B_k - A_k) / d_k`` normal to u_k. The constraint equations (16) of

@@ -33,7 +33,12 @@ QUANTITIES = ("act", "joint_force", "joint_moment", "loop_force", "loop_moment",
 
 
 def is_generic(path):
-    """Whether `path` is a TOML trajectory of a mechanism other than the two built-in ones."""
+    """Whether `path` is a TOML trajectory of a mechanism other than the two built-in ones.
+
+    The papers' own section-9 folders (`models/tripteron/`, `models/rps/`) share the built-in
+    names, which mean the special engines: a trajectory of such a folder names it by path
+    (``mechanism = "../../models/rps"``).
+    """
     try:
         mech = peek_mechanism(path)
     except TripteronRpsError:

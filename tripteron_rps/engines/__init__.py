@@ -4,7 +4,7 @@ Submodules are imported lazily by `tripteron_rps.solve`, so the analytical model
 either engine installed:
 
 * `modelgen`: yaml -> xacro -> URDF tree, loop closures, assembled start configurations,
-  Pinocchio model; writes `models/generated/`.
+  Pinocchio model; writes `models/<mech>/generated/`.
 * `closed_loop`: the two papers' closure rows and batched solves (their Newton and
   minimum-norm step are `tripteron_rps.closed_loop`'s, the one generic core).
 * `registry`: engines for any section-9 mechanism by name (`solve_mechanism`);
