@@ -217,7 +217,7 @@ def generic_section(n, repeats):
               for model in GENERIC_ENGINES]
         floor = GENERIC_FLOORS.get(name)
         mark = "" if floor is None else ("ok" if max(us) <= floor else "MISS")
-        lines.append(f"| {name} | {len(mech.joints)} | {len(mech.closures)} | {len(traj.t)} | "
+        lines.append(f"| {mech.name} | {len(mech.joints)} | {len(mech.closures)} | {len(traj.t)} | "
                      f"{us[0]:.3g} | {us[1]:.3g} | {'' if floor is None else f'{floor:g}'} | "
                      f"{mark} |")
         print(lines[-1], flush=True)
