@@ -10,6 +10,7 @@ from tripteron_rps.engines.pinocchio_generic import PinocchioMechanism
 from tripteron_rps.mechanism import load_mechanism
 from tripteron_rps.trajectory import peek_mechanism
 from validate import bench
+from validate.generic import is_generic
 
 N = 5  # samples per solve: enough to time a call, small enough for a fast test
 
@@ -22,17 +23,22 @@ def _rows(lines):
 
 
 def test_generic_section_has_one_row_per_mechanism_folder_with_a_trajectory():
-    folders = {p.parent.name for p in (bench.ROOT / "models").glob("*/robot.yaml")}
-    named = {peek_mechanism(p) for p in (bench.ROOT / "validate" / "trajectories").glob("*.toml")}
-    expected = (folders & named) - {"tripteron", "rps"}  # the papers': the section above
-    assert {"cassie_like", "robot_delta", "fourbar_planar"} <= expected
+    # the folders the catalogue trajectories name (by catalogue name or path, like the harness;
+    # the bare names tripteron and rps are the papers' special engines: the section above)
+    mechs = {}
+    for p in sorted((bench.ROOT / "validate" / "trajectories").glob("*.toml")):
+        if is_generic(p):
+            mech = load_mechanism(peek_mechanism(p), relative_to=p.parent)
+            mechs.setdefault(mech.name, mech)
+    expected = set(mechs)
+    assert {"cassie_like", "robot_delta", "fourbar_planar", "rps_folder"} <= expected
 
     lines = bench.generic_section(N, repeats=1)
     assert lines[0] == bench.GENERIC_HEADING
     rows = _rows(lines)
     assert set(rows) == expected
     for name, (_, dof, closures, samples, pin_us, mj_us, floor, mark) in rows.items():
-        mech = load_mechanism(name)
+        mech = mechs[name]
         # every tree joint is a 1-dof joint: the dof is Pinocchio's nv
         assert int(dof) == PinocchioMechanism(mech).model.nv == len(mech.joints), name
         assert int(closures) == len(mech.closures) >= 1, name

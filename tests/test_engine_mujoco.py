@@ -2,7 +2,7 @@
 
 What is checked, and why the tolerances are what they are:
 
-* The MJCF files in models/<mech>/generated/ are what `mjcf.py` builds from the yaml (not stale), and
+* The MJCF files in models/<mech>/generated/ are what `mjcf.py` builds from the yaml (current);
   every model compiles and steps without a MuJoCo warning.
 * Masses, inertias about the points and axes the yaml states them in, and joint placements of
   the compiled MuJoCo model equal the yaml to `PLACEMENT` (1e-12, in kg, kg m^2, m or unit

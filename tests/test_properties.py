@@ -92,7 +92,7 @@ def test_csv_reader_gives_trajectory_or_input_error(header, rows, newline, bom, 
         assert np.all(np.diff(traj.t) > 0)
 
 
-_PARAMS = {m: (ROOT / "models" / f"{m}.yaml").read_text() for m in ("tripteron", "rps")}
+_PARAMS = {m: (ROOT / "models" / m / f"{m}.yaml").read_text() for m in ("tripteron", "rps")}
 _YAML_VALUES = st.sampled_from([
     "true", "'0.75'", "0.75", "-1", "1.9", ".nan", ".inf", "-.inf", "1.0e+300", "null", "[]",
     "[1, 2]", "[1.0, 0.0, 0.0]", "{}", "9" * 30, "*a", "&a 1", "!!binary aGk=", "0x10", "1e3",

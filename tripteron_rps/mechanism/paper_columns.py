@@ -50,11 +50,11 @@ def _folder(params, name, files):
     catalogue = load_params(params.mechanism)
     if modelgen.same_params(catalogue.with_gravity(params.gravity), params):
         return load_mechanism(name)
-    tmp = Path(tempfile.mkdtemp(prefix=f"{name}_"))
     urdf, yaml_text = files()
-    (tmp / "robot.urdf").write_text(urdf)
-    (tmp / "robot.yaml").write_text(yaml_text)
-    return load_mechanism(tmp)
+    with tempfile.TemporaryDirectory(prefix=f"{name}_") as tmp:  # the Mechanism keeps the text
+        (Path(tmp) / "robot.urdf").write_text(urdf)
+        (Path(tmp) / "robot.yaml").write_text(yaml_text)
+        return load_mechanism(tmp)
 
 
 def _axis_motion(kind, axis, q):
