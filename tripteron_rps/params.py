@@ -20,8 +20,6 @@ from .files import load_yaml
 _PACKAGE = Path(__file__).resolve().parent
 MODELS_DIR = next((d for d in (_PACKAGE / "models", _PACKAGE.parent / "models") if d.is_dir()),
                   _PACKAGE.parent / "models")
-#: The papers' mechanisms: each has its folder models/<name>/ with its parameter file in it.
-PAPER_MECHANISMS = ("tripteron", "rps")
 MAX_GRAVITY = 1e3  # [m/s^2] largest gravity magnitude accepted (about 100 g)
 
 
