@@ -20,6 +20,7 @@ import numpy as np
 from .. import params
 from ..errors import InputError
 from ..files import load_yaml_with_lines, read_text
+from . import collection
 from .urdf_tree import MOVING_TYPES, JointSpec, Tree, _frozen  # noqa: F401  (MOVING_TYPES re-exported)
 
 #: The catalogue, ``models/<name>/robot.yaml``: the installed package data or the checkout's.
@@ -32,7 +33,8 @@ KINDS = ("3d", "6d", "revolute", "universal")
 #: The wrench components of every joint, loop and lock column group (section 9).
 WRENCH = ("fx", "fy", "fz", "mx", "my", "mz")
 
-_COLLECTION_KEYS = ("closed_loop", "type", "name_mot")
+_COLLECTION_KEYS = ("closed_loop", "type", "name_mot", "joint_name", "joint_type",
+                    "rotule_name", *collection.IGNORED_KEYS)
 _PROJECT_KEYS = ("name", "description", "urdf", "xacro_args", "gravity",
                  "initial_configuration", "locked_joints", "analytic")
 
@@ -233,6 +235,10 @@ def load_mechanism(path_or_name, *, relative_to=None):
                              f"{', '.join(_COLLECTION_KEYS + _PROJECT_KEYS)})",
                              file=path, line=lines.get(key))
     urdf_path, urdf_text = _urdf_text(folder, data, path, lines)
+    kinds = collection.rotule_joints(data, collection.joint_names_of(urdf_text), path, lines)
+    kinds.update(collection.replacements(data, path, lines))
+    urdf_text = collection.replace_joints(urdf_text, kinds, urdf_path, path,
+                                          lines.get("joint_name", lines.get("rotule_name")))
     tree = Tree(urdf_text, urdf_path)
     moving = {j.name: j for j in tree.moving}
 
@@ -247,6 +253,9 @@ def load_mechanism(path_or_name, *, relative_to=None):
 
     if "name_mot" not in data:
         raise InputError("missing key 'name_mot' (the actuated joints)", file=path)
+    if isinstance(data["name_mot"], str):  # older collection folders: a part of the names
+        part = data["name_mot"]
+        data["name_mot"] = [n for n in moving if part and part in n] or [part]
     actuated = joint_list("name_mot")
     if not actuated:
         raise InputError("'name_mot' is empty: name the actuated joints", file=path,
@@ -297,6 +306,8 @@ def _closures(data, tree, path, lines):
         raise InputError("'closed_loop' must be a list of [frame_A, frame_B] pairs", file=path,
                          line=line)
     kinds = data.get("type", ["6d"] * len(pairs))
+    if isinstance(kinds, list | tuple):  # the collection writes 6D and 6d alike
+        kinds = [k.lower() if isinstance(k, str) else k for k in kinds]
     if not isinstance(kinds, list | tuple) or len(kinds) != len(pairs):
         raise InputError(f"'type' must list one kind per closure ({len(pairs)} in "
                          f"closed_loop)", file=path, line=lines.get("type"))

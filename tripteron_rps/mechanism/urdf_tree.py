@@ -66,6 +66,14 @@ class Tree:
         if root.tag != "robot":
             raise InputError("not a URDF: the root element is not <robot>", file=file)
         self.links = [e.get("name") for e in root.findall("link")]
+        for kind, names in (("link", self.links),
+                            ("joint", [e.get("name") for e in root.findall("joint")])):
+            if None in names:
+                raise InputError(f"a URDF {kind} has no name", file=file)
+            twice = sorted({n for n in names if names.count(n) > 1})
+            if twice:
+                raise InputError(f"URDF {kind} name(s) used twice: {', '.join(twice)} (every "
+                                 f"{kind} needs its own name)", file=file)
         self.parent_joint = {}
         self.joint_child = {}
         self.moving = []
