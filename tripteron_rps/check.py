@@ -88,8 +88,7 @@ def check(path_or_name, out, err):
         errors.append(f"the locks cannot be held: residual {_fmt(np.abs(lock_res).max())}")
     if errors:  # the structure of an unassembled pose means nothing
         _suggest_assembly(pm, p)
-        for e in errors:
-            print(f"error: {mech.yaml_path}: {e}", file=err)
+        print(f"error: {mech.yaml_path}: {'; '.join(errors)}", file=err)
         p("not usable: the loops do not close")
         return 2
     st = structure.structure(pm, result.q)
@@ -101,19 +100,21 @@ def check(path_or_name, out, err):
       f"{len(st.idle)} idle)")
     for i, joints in enumerate(st.idle, start=1):
         p(f"  idle direction {i}: moves {', '.join(joints)}")
-        errors.append(f"idle direction {i} (a motion with every actuator locked) moves "
-                      f"{', '.join(joints)}: lock one of them")
     if st.locks:
-        p(f"suggested locks: locked_joints: [{', '.join(list(mech.locked) + st.locks)}]")
-        errors.append(f"unresolved idle directions: add locked_joints: "
-                      f"[{', '.join(list(mech.locked) + st.locks)}]")
+        locks = ", ".join(list(mech.locked) + st.locks)
+        p(f"suggested locks: locked_joints: [{locks}]")
+        parts = "; ".join(f"idle direction {i} moves {', '.join(joints)}"
+                          for i, joints in enumerate(st.idle, start=1))
+        errors.append(f"{len(st.idle)} idle direction(s), motions with every actuator locked "
+                      f"(a rod spinning, or a loop no actuator drives): {parts}; lock one joint "
+                      f"of each, add locked_joints: [{locks}]")
     if st.dependent:
         errors.append(f"dependent actuators: the forces of {', '.join(mech.actuated)} are not "
                       "unique (an actuator moves no independent direction)")
     p(f"cond [S J^T] = {_fmt(st.cond)}; passive block s_min/s_max = {_fmt(st.measure)}")
     p("assembled configuration (yaml, for initial_configuration):")
     _snippet(pm, result.q, p)
-    for e in errors:
-        print(f"error: {mech.yaml_path}: {e}", file=err)
+    if errors:  # one line per bad file
+        print(f"error: {mech.yaml_path}: {'; '.join(errors)}", file=err)
     p("usable" if not errors else f"not usable: {len(errors)} error(s)")
     return 2 if errors else 0

@@ -245,6 +245,7 @@ def load_mechanism(path_or_name, *, relative_to=None):
     def joint_list(key):
         names = _names(data.get(key, []) or [], key, path, lines.get(key))
         for n in names:
+            _not_replaced(n, kinds, key, path, lines)
             if n not in moving:
                 what = "a fixed joint" if n in tree.joint_child else "not a joint of the tree"
                 raise InputError(f"'{key}': '{n}' is {what} (moving joints: "
@@ -255,7 +256,11 @@ def load_mechanism(path_or_name, *, relative_to=None):
         raise InputError("missing key 'name_mot' (the actuated joints)", file=path)
     if isinstance(data["name_mot"], str):  # older collection folders: a part of the names
         part = data["name_mot"]
-        data["name_mot"] = [n for n in moving if part and part in n] or [part]
+        data["name_mot"] = [n for n in moving if part and part in n]
+        if not data["name_mot"]:
+            raise InputError(f"'name_mot': no moving joint's name contains '{part}' (give the "
+                             f"list of actuated joints, moving joints: {', '.join(moving)})",
+                             file=path, line=lines.get("name_mot"))
     actuated = joint_list("name_mot")
     if not actuated:
         raise InputError("'name_mot' is empty: name the actuated joints", file=path,
@@ -273,6 +278,7 @@ def load_mechanism(path_or_name, *, relative_to=None):
                          line=lines.get("initial_configuration"))
     init = {}
     for key, value in ic.items():
+        _not_replaced(key, kinds, "initial_configuration", path, lines)
         if key not in moving:
             raise InputError(f"'initial_configuration': '{key}' is not a moving joint of the "
                              "tree", file=path, line=lines.get("initial_configuration"))
@@ -299,6 +305,15 @@ def load_mechanism(path_or_name, *, relative_to=None):
                      yaml_path=path)
 
 
+def _not_replaced(name, kinds, key, path, lines):
+    """InputError when `key` names a joint that joint_type wrote as hinges."""
+    if kinds.get(name, "FIXED") != "FIXED":
+        new = ", ".join(name + s for _, s in collection.JOINT_TYPES[kinds[name]])
+        raise InputError(f"'{key}': '{name}' is a {kinds[name]} joint (joint_type), written as "
+                         f"the hinges {new}: name one of those", file=path,
+                         line=lines.get(key))
+
+
 def _closures(data, tree, path, lines):
     pairs = data.get("closed_loop", []) or []
     line = lines.get("closed_loop")
@@ -306,13 +321,14 @@ def _closures(data, tree, path, lines):
         raise InputError("'closed_loop' must be a list of [frame_A, frame_B] pairs", file=path,
                          line=line)
     kinds = data.get("type", ["6d"] * len(pairs))
-    if isinstance(kinds, list | tuple):  # the collection writes 6D and 6d alike
-        kinds = [k.lower() if isinstance(k, str) else k for k in kinds]
     if not isinstance(kinds, list | tuple) or len(kinds) != len(pairs):
-        raise InputError(f"'type' must list one kind per closure ({len(pairs)} in "
-                         f"closed_loop)", file=path, line=lines.get("type"))
+        given = f"{len(kinds)} kinds" if isinstance(kinds, list | tuple) else repr(kinds)
+        raise InputError(f"'type' must list one kind per closure: {given} for {len(pairs)} "
+                         "closure(s) in closed_loop", file=path, line=lines.get("type"))
     out = []
     for k, (pair, kind) in enumerate(zip(pairs, kinds, strict=True), start=1):
+        if isinstance(kind, str) and kind.lower() in KINDS:
+            kind = kind.lower()  # the collection writes 6D and 6d alike
         if kind not in KINDS:
             raise InputError(f"'type': closure {k} has kind {kind!r} (kinds: "
                              f"{', '.join(KINDS)})", file=path, line=lines.get("type"))
