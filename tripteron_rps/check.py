@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import closed_loop as cl
+from .blas import single_thread
 from .errors import TripteronRpsError
 from .mechanism import structure
 from .mechanism.description import load_mechanism
@@ -48,6 +49,11 @@ def check(path_or_name, out, err):
         out: Stream of the report lines.
         err: Stream of the ``error:`` lines.
     """
+    with single_thread():  # the rows are small (kangaroo_like: 66 x 63): one BLAS thread
+        return _check(path_or_name, out, err)
+
+
+def _check(path_or_name, out, err):
     from .engines.pinocchio_generic import NEWTON_TOL, PinocchioMechanism
 
     try:

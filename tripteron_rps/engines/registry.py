@@ -13,6 +13,7 @@ import importlib
 import numpy as np
 import pandas as pd
 
+from ..blas import single_thread
 from ..errors import InputError, TripteronRpsError
 from ..mechanism.description import output_columns
 
@@ -63,7 +64,8 @@ def solve_mechanism(mech, traj, model="pinocchio"):
                          f"{len(mech.actuated)} actuated joints", file=traj.source or None)
     module = engine(model)
     try:
-        out = module.solve(mech, traj)
+        with single_thread():  # small dense solves: threads cost more than they save
+            out = module.solve(mech, traj)
     except TripteronRpsError as exc:
         raise exc.located(file=traj.source or None) from None
     cols = output_columns(mech)
