@@ -197,3 +197,17 @@ def test_check_puts_idle_directions_on_one_line(run_cli, tmp_path):
     assert status == 2 and err.count("\n") == 1
     assert "2 idle direction(s)" in err and "idle direction 2 moves" in err
     assert "add locked_joints: [" in err
+
+
+def test_check_names_dependent_actuators(run_cli, tmp_path):
+    """5bar_linkage_iso3d actuated at three joints: mobility 2, so the three forces are not
+    unique; the error line names them and the mobility."""
+    folder = tmp_path / "three"
+    shutil.copytree(MODELS_DIR / "5bar_linkage_iso3d", folder)
+    yaml = folder / "robot.yaml"
+    yaml.write_text(yaml.read_text().replace("name_mot: ['mot2', 'mot1']",
+                                             "name_mot: ['mot2', 'mot1', 'free1']"))
+    status, _, err = run_cli("check", folder)
+    assert status == 2 and err.count("\n") == 1
+    assert "dependent actuators: the forces of " in err and "mobility 2" in err
+    assert "free1" in err.split("the forces of ")[1].split(" are not unique")[0]

@@ -115,8 +115,10 @@ def _check(path_or_name, out, err):
                       f"(a rod spinning, or a loop no actuator drives): {parts}; lock one joint "
                       f"of each, add locked_joints: [{locks}]")
     if st.dependent:
-        errors.append(f"dependent actuators: the forces of {', '.join(mech.actuated)} are not "
-                      "unique (an actuator moves no independent direction)")
+        errors.append(f"dependent actuators: the forces of {', '.join(st.dependent_actuators)} "
+                      f"are not unique ({len(mech.actuated)} actuators, mobility "
+                      f"{st.mobility}: drop one of them from name_mot, or it moves no "
+                      "independent direction)")
     p(f"cond [S J^T] = {_fmt(st.cond)}; passive block s_min/s_max = {_fmt(st.measure)}")
     p("assembled configuration (yaml, for initial_configuration):")
     _snippet(pm, result.q, p)

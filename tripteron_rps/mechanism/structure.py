@@ -62,6 +62,8 @@ class Structure:
         measure: `closed_loop.singularity_measure` of the passive block.
         cond: Condition number of [S J^T] (inf when dependent actuators).
         dependent: True when the actuator forces are not unique.
+        dependent_actuators: The actuators whose forces the null space of [S J^T] moves
+            (empty when unique).
     """
 
     q: np.ndarray
@@ -74,6 +76,7 @@ class Structure:
     measure: float
     cond: float
     dependent: bool
+    dependent_actuators: list
 
 
 def structure(model, q):
@@ -87,12 +90,15 @@ def structure(model, q):
     rank = cl.min_norm(jac, np.zeros(jac.shape[0])).rank if jac.size else 0
     a = np.concatenate([model.selection, jac.T], axis=1)
     sol = cl.min_norm(a, np.zeros(a.shape[0]))
-    dependent = bool(sol.null[:len(model.act)].size
-                     and np.abs(sol.null[:len(model.act)]).max() > 1e-6)
+    moved = (np.abs(sol.null[:len(model.act)]).max(axis=1) > 1e-6 if sol.null.size
+             else np.zeros(len(model.act), dtype=bool))
+    dependent = bool(moved.any())
+    act_names = [model.coord_names[i] for i in model.act]
     cond = float(sol.s[0] / sol.s[sol.rank - 1]) if sol.rank else np.inf
     return Structure(q, jac.shape[0], rank, len(free) - null.shape[1], jac.shape[1] - rank,
                      idle, suggest_locks(null, names), cl.singularity_measure(jp),
-                     np.inf if dependent else cond, dependent)
+                     np.inf if dependent else cond, dependent,
+                     [n for n, m in zip(act_names, moved, strict=True) if m])
 
 
 def require_determined(mech, st):
@@ -103,8 +109,10 @@ def require_determined(mech, st):
                          f"motion is undetermined): {'; '.join(parts)}; add "
                          f"locked_joints: [{', '.join(st.locks)}]", file=mech.yaml_path)
     if st.dependent:
-        raise InputError(f"dependent actuators: the forces of {', '.join(mech.actuated)} are "
-                         "not unique", file=mech.yaml_path)
+        raise InputError(f"dependent actuators: the forces of "
+                         f"{', '.join(st.dependent_actuators)} are not unique (they drive "
+                         f"{st.mobility} independent motions with {len(mech.actuated)} "
+                         "actuators)", file=mech.yaml_path)
 
 
 def search_assembly(model, starts=40, spread=0.3, seed=0, free_actuators=True):
