@@ -20,7 +20,7 @@ import pytest
 
 from tripteron_rps.engines import pinocchio_generic as pg
 from tripteron_rps.engines.registry import solve_mechanism
-from tripteron_rps.errors import InputError
+from tripteron_rps.errors import InputError, InputWarning
 from tripteron_rps.mechanism import load_mechanism, output_columns
 from tripteron_rps.mechanism.description import MODELS_DIR
 from tripteron_rps.mechanism.motion import load_motion
@@ -164,8 +164,6 @@ _BASE = "closed_loop: [['closedloop6D_1B', 'closedloop6D_1A']]\ntype: ['6d']\n"
      "joint_type: [SPHERICAL]\n", "'joint_type' must list one kind per joint_name (2 names"),
     (None, _BASE + "name_mot: [mot1, mot2]\njoint_name: [free1]\njoint_type: [BALL]\n",
      "joint 'free1' has kind 'BALL' (kinds: SPHERICAL"),
-    (None, _BASE + "name_mot: [mot1, mot2]\njoint_name: [free9]\njoint_type: [SPHERICAL]\n",
-     "'joint_name': 'free9' is not a joint of the tree"),
     (lambda u: u.replace("part_4_int2_1", "free1_rev1"), _BASE + "name_mot: [mot1, mot2]\n"
      "joint_name: [free1]\njoint_type: [SPHERICAL]\n", "makes a joint or link 'free1_rev1'"),
     (None, _BASE + "name_mot: [mot1, free1]\njoint_name: [free1]\njoint_type: [SPHERICAL]\n",
@@ -211,3 +209,14 @@ def test_check_names_dependent_actuators(run_cli, tmp_path):
     assert status == 2 and err.count("\n") == 1
     assert "dependent actuators: the forces of " in err and "mobility 2" in err
     assert "free1" in err.split("the forces of ")[1].split(" are not unique")[0]
+
+
+def test_stale_joint_name_entry_is_a_warning(tmp_path):
+    """A `joint_name` entry naming no joint of the URDF (stale yaml of the collection, whose own
+    loader skips it) is one warning, and the folder loads as if the entry were absent."""
+    folder = _bad(tmp_path, None, _BASE + "name_mot: [mot1, mot2]\njoint_name: [free9]\n"
+                  "joint_type: [SPHERICAL]\n")
+    with pytest.warns(InputWarning, match="'joint_name': 'free9' is not a joint of the tree"):
+        mech = load_mechanism(folder)
+    plain = _bad(tmp_path / "plain", None, _BASE + "name_mot: [mot1, mot2]\n")
+    assert [j.name for j in mech.joints] == [j.name for j in load_mechanism(plain).joints]

@@ -20,9 +20,10 @@ Pinocchio indices of those joints and are not needed.
 
 from __future__ import annotations
 
+import warnings
 import xml.etree.ElementTree as ET
 
-from ..errors import InputError
+from ..errors import InputError, InputWarning
 
 #: joint_type kinds -> hinge axes (joint frame) and the suffixes of the new joints.
 JOINT_TYPES = {
@@ -110,8 +111,8 @@ def replace_joints(text, kinds, file, yaml_path, line):
     """The URDF text with the joints of `kinds` ({name: kind}) replaced (module docstring).
 
     Raises:
-        InputError: a named joint absent from the tree, prismatic, or a new name that
-            clashes with one of the tree's.
+        InputError: a named joint that is prismatic, or a new name that clashes with one of
+            the tree's (a named joint absent from the tree is a warning and is skipped).
     """
     if not kinds:
         return text
@@ -123,9 +124,10 @@ def replace_joints(text, kinds, file, yaml_path, line):
     taken = set(joints) | {e.get("name") for e in root.findall("link")}
     for name, kind in kinds.items():
         e = joints.get(name)
-        if e is None:
-            raise InputError(f"'joint_name': '{name}' is not a joint of the tree", file=yaml_path,
-                             line=line)
+        if e is None:  # the collection's own loader skips such entries: so do we, aloud
+            warnings.warn(InputWarning(f"{yaml_path}: 'joint_name': '{name}' is not a joint of "
+                                       "the tree; entry ignored"), stacklevel=2)
+            continue
         if e.get("type") not in ("revolute", "continuous", "fixed"):
             raise InputError(f"'joint_name': '{name}' is a {e.get('type')} joint; only "
                              f"revolute, continuous or fixed joints can become {kind}",
