@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 
-from tripteron_rps.engines.pinocchio_generic import PinocchioMechanism
+from tripteron_rps.engines.pinocchio_engine.generic import PinocchioMechanism
 from tripteron_rps.mechanism import load_mechanism
 from tripteron_rps.trajectory import peek_mechanism
 from validate import bench

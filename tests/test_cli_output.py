@@ -153,7 +153,8 @@ def test_state_with_the_analytical_model_is_refused(run_cli, short, tmp_path):
 @pytest.mark.parametrize("model", ["pinocchio", "mujoco"])
 def test_report_comes_from_the_same_single_solve(run_cli, short, tmp_path, monkeypatch,
                                                  model):
-    from tripteron_rps.engines import mujoco, pinocchio
+    from tripteron_rps.engines.mujoco_engine import inverse as mujoco
+    from tripteron_rps.engines.pinocchio_engine import inverse as pinocchio
 
     calls = []
     owner, name = (pinocchio, "solve_detailed") if model == "pinocchio" else (mujoco.Engine,
@@ -219,7 +220,7 @@ def test_progress_iterate_is_the_identity_when_off():
 
 
 def test_engines_run_with_one_blas_thread_and_restore_the_limit(short, monkeypatch):
-    from tripteron_rps.engines import mujoco
+    from tripteron_rps.engines.mujoco_engine import inverse as mujoco
 
     def blas_threads():
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]

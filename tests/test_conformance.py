@@ -40,7 +40,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tripteron_rps.engines.urdf_mjcf import ROOT_JOINT_NAME, mjspec_from_urdf
+from tripteron_rps.engines.mujoco_engine.urdf_mjcf import ROOT_JOINT_NAME, mjspec_from_urdf
 
 TOL_DYNAMICS = 1e-9  # [N m, N, kg m^2]: conformance
 TOL_GEOMETRY = 1e-12  # [m, kg, kg m^2, -]: placements and inertias, round-off tier

@@ -14,15 +14,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference import denoc
+from reference.denoc_chain import OpenChain, chain_inverse_dynamics, chain_mass_matrix, chain_state
 from scipy.spatial.transform import Rotation
 
-from tripteron_rps import denoc
-from tripteron_rps.denoc_chain import (
-    OpenChain,
-    chain_inverse_dynamics,
-    chain_mass_matrix,
-    chain_state,
-)
+from tripteron_rps.rps import denoc as fast
 
 TOL_FORCE = 1e-10  # [N, N m]
 TOL_KIN = 1e-12
@@ -267,15 +263,15 @@ def test_component_first_forms_equal_the_matrix_forms():
     w_p, v_p, a, a_dot, dw, dv, al_p, acc_p, dal, dacc, d = rng.normal(size=(11, n, 3))
     cf = np.transpose
     A, A_dot = denoc.twist_propagation(a), denoc.twist_propagation_rate(a_dot)
-    w, v = denoc.child_twist_cf(cf(w_p), cf(v_p), cf(a), cf(dw), cf(dv))
+    w, v = fast.child_twist_cf(cf(w_p), cf(v_p), cf(a), cf(dw), cf(dv))
     ref = denoc.matvec(A, np.c_[w_p, v_p]) + np.c_[dw, dv]
     np.testing.assert_allclose(np.c_[w.T, v.T], ref, atol=TOL_KIN, rtol=0)
-    al, acc = denoc.child_twist_rate_cf(cf(al_p), cf(acc_p), cf(w_p), cf(a), cf(a_dot), cf(dal),
+    al, acc = fast.child_twist_rate_cf(cf(al_p), cf(acc_p), cf(w_p), cf(a), cf(a_dot), cf(dal),
                                         cf(dacc))
     ref = denoc.matvec(A, np.c_[al_p, acc_p]) + denoc.matvec(A_dot, np.c_[w_p, v_p]) + np.c_[
         dal, dacc]
     np.testing.assert_allclose(np.c_[al.T, acc.T], ref, atol=TOL_KIN, rtol=0)
-    m_, f_ = denoc.transfer_wrench_cf(cf(dw), cf(dv), cf(a), cf(a_dot))
+    m_, f_ = fast.transfer_wrench_cf(cf(dw), cf(dv), cf(a), cf(a_dot))
     np.testing.assert_allclose(np.c_[m_.T, f_.T], denoc.transfer_wrench(np.c_[dw, dv], a, a_dot),
                                atol=TOL_KIN, rtol=0)
     B = rng.normal(size=(n, 3, 3))
@@ -284,7 +280,7 @@ def test_component_first_forms_equal_the_matrix_forms():
     Io = denoc.inertia_about_origin(Ic, mass, d)
     M = denoc.mass_matrix(Io, mass, d)
     t, t_dot = np.c_[w_p, v_p], np.c_[al_p, acc_p]
-    n_, f_ = denoc.newton_euler_cf(mass, cf(d), cf(w_p), cf(al_p), cf(acc_p),
+    n_, f_ = fast.newton_euler_cf(mass, cf(d), cf(w_p), cf(al_p), cf(acc_p),
                                    cf(denoc.matvec(Io, w_p)), cf(denoc.matvec(Io, al_p)),
                                    G[:, None])
     ref = denoc.newton_euler(M, t, t_dot) - denoc.gravity_wrench(mass, d, G)

@@ -24,8 +24,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
-
-from tripteron_rps.denoc_chain import OpenChain, chain_inverse_dynamics, chain_mass_matrix
+from reference.denoc_chain import OpenChain, chain_inverse_dynamics, chain_mass_matrix
 
 TOL = 1e-9  # [N m, N]
 N_STATES = 100

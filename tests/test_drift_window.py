@@ -22,7 +22,8 @@ import pandas as pd
 import pytest
 
 from tripteron_rps import load_params, load_trajectory, solve_array
-from tripteron_rps.engines import pinocchio_forward, rk4
+from tripteron_rps.engines import rk4
+from tripteron_rps.engines.pinocchio_engine import forward as pinocchio_forward
 from validate import checks
 from validate.gates import load_tiers
 from validate.report import render_readme, results_csv, results_frame

@@ -30,8 +30,8 @@ import numpy as np
 import pytest
 
 from tripteron_rps.columns import COLUMNS, column_groups
-from tripteron_rps.engines import mjcf
-from tripteron_rps.engines import mujoco as mj
+from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import inverse as mj
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.params import load_params
 from tripteron_rps.trajectory import Trajectory, load_trajectory
@@ -315,7 +315,7 @@ def test_rps_joints_free_axes(params, solved, path):
     traj, table, _ = solved[Path(path).stem, "modified"]
     cols = COLUMNS["rps"]
     pose = table[:, cols.index("px"):cols.index("e3") + 1]
-    from tripteron_rps.spatial import quat_to_rot
+    from tripteron_rps.geometry.spatial import quat_to_rot
 
     rot = quat_to_rot(pose[:, 3:])
     for k in range(3):
@@ -475,7 +475,7 @@ def test_agreement_with_pinocchio(params, solved, path, variant):
     minimise the same norm), RMSE <= 1e-10 and max abs <= 1e-9. The Tripteron files are
     taken at every 4th sample to keep the test short (Pinocchio ~0.3 ms per sample).
     """
-    from tripteron_rps.engines import pinocchio
+    from tripteron_rps.engines.pinocchio_engine import inverse as pinocchio
 
     traj, table, _ = solved[Path(path).stem, variant]
     step = 4 if traj.mechanism == "tripteron" else 1

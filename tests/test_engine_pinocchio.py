@@ -21,8 +21,8 @@ import tripteron_rps as tr
 from tripteron_rps.columns import COLUMNS, column_groups
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
-from tripteron_rps.engines import pinocchio as engine
-from tripteron_rps.spatial import quat_to_rot
+from tripteron_rps.engines.pinocchio_engine import inverse as engine
+from tripteron_rps.geometry.spatial import quat_to_rot
 
 TRAJECTORIES = Path(__file__).resolve().parent.parent / "validate" / "trajectories"
 CLOSURE = 1e-12  # [m]

@@ -13,7 +13,7 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from tripteron_rps.engines import pinocchio_generic as pg
+from tripteron_rps.engines.pinocchio_engine import generic as pg
 from tripteron_rps.engines.registry import indeterminate_columns, solve_mechanism
 from tripteron_rps.mechanism import load_mechanism, output_columns
 from tripteron_rps.mechanism.motion import load_motion

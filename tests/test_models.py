@@ -17,7 +17,7 @@ import pytest
 
 from tripteron_rps import load_params
 from tripteron_rps.engines import modelgen
-from tripteron_rps.engines import pinocchio as engine
+from tripteron_rps.engines.pinocchio_engine import inverse as engine
 
 EXACT = 1e-12  # [m, kg, kg m^2, -]
 TRIPTERON_R = np.array([0.73, 0.42, 0.18])  # [m] an EE position inside the eq. (71) box

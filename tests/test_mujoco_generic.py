@@ -6,7 +6,7 @@ Physics checked, per mechanism, on its smooth trajectory (tests/data/mechanisms)
 * the engine's states close the loops in Pinocchio's own frames (positions, velocities and
   accelerations of the closure frames), so the kinematics is right independently of MuJoCo;
 * every output column agrees with an independent Pinocchio reference at those states
-  (`closed_loop_reference`: rnea, point and moment-axis rows from Pinocchio's frame
+  (`reference.closed_loop`: rnea, point and moment-axis rows from Pinocchio's frame
   Jacobians, numpy least squares, rnea with the loop wrenches as external forces) and with
   the generic Pinocchio engine, on every determinate column; the indeterminate columns
   (redundant rows) are the same set;
@@ -32,11 +32,14 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 import pytest
-from closed_loop_reference import Reference
+from reference.closed_loop import Reference
 
 from tripteron_rps.api import solve
-from tripteron_rps.engines import generic, mujoco_build, mujoco_generic, pinocchio_generic
-from tripteron_rps.engines import mujoco_generic_forward as forward
+from tripteron_rps.engines import generic
+from tripteron_rps.engines.mujoco_engine import generic as mujoco_generic
+from tripteron_rps.engines.mujoco_engine import generic_build as mujoco_build
+from tripteron_rps.engines.mujoco_engine import generic_forward as forward
+from tripteron_rps.engines.pinocchio_engine import generic as pinocchio_generic
 from tripteron_rps.engines.registry import solve_mechanism
 from tripteron_rps.errors import InputError
 from tripteron_rps.mechanism import load_mechanism, output_columns, papers

@@ -29,10 +29,10 @@ import pytest
 
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import mjcf
-from tripteron_rps.engines import mujoco as mj
-from tripteron_rps.engines import mujoco_forward as mf
-from tripteron_rps.engines import mujoco_passes as passes
+from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import forward as mf
+from tripteron_rps.engines.mujoco_engine import inverse as mj
+from tripteron_rps.engines.mujoco_engine import passes
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.params import load_params
 from tripteron_rps.trajectory import Trajectory

@@ -2,7 +2,7 @@
 
 Their analytical models are checked without the project's engines: finite differences of the
 closed-form kinematics, the power balance, virtual work against Newton-Euler, and a Pinocchio
-tree built here from the xacro with the closures solved here (tests/own_mechanism_reference.py).
+tree built here from the xacro with the closures solved here (tests/reference/own_mechanism.py).
 
 Tolerances (one place):
 - ROUND_OFF = 1e-9 relative to max(1, max |x|), the gate asked of the engines: the models
@@ -25,7 +25,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import yaml
-from own_mechanism_reference import Reference, load_motion
+from reference.own_mechanism import Reference, load_motion
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import expr

@@ -27,8 +27,8 @@ import numpy as np
 import pytest
 
 from tripteron_rps.columns import COLUMNS
-from tripteron_rps.engines import pinocchio as pin_engine
-from tripteron_rps.engines import pinocchio_forward as pf
+from tripteron_rps.engines.pinocchio_engine import forward as pf
+from tripteron_rps.engines.pinocchio_engine import inverse as pin_engine
 from tripteron_rps.params import load_params
 from tripteron_rps.trajectory import Trajectory
 

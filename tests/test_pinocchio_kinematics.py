@@ -19,9 +19,9 @@ import pinocchio as pin
 import pytest
 
 import tripteron_rps as tr
-from tripteron_rps.engines import pinocchio as engine
-from tripteron_rps.engines import pinocchio_kinematics as kinematics
-from tripteron_rps.engines import pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import build as pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import inverse as engine
+from tripteron_rps.engines.pinocchio_engine import kinematics
 
 Q_ROUNDOFF = 1e-12  # [m, rad]
 ROUNDOFF = 1e-10  # [N, N m]

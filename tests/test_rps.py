@@ -22,8 +22,8 @@ import pytest
 import tripteron_rps as tr
 from tripteron_rps import rps
 from tripteron_rps.columns import RPS_COLUMNS
-from tripteron_rps.rps_kinematics import kinematics
-from tripteron_rps.spatial import quat_to_rot
+from tripteron_rps.geometry.spatial import quat_to_rot
+from tripteron_rps.rps.kinematics import kinematics
 
 TRAJECTORIES = Path(__file__).resolve().parent.parent / "validate" / "trajectories"
 TOL_CLOSURE = 1e-12  # [m]

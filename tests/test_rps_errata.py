@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from reference import denoc
+from reference import rps as rps_ref
 from test_rps import PARAMS, TRAJECTORIES, random_trajectory
 
 import tripteron_rps as tr
-from tripteron_rps import denoc, rps
-from tripteron_rps.rps_kinematics import kinematics, singularity_ratio
+from tripteron_rps.geometry.spatial import rot_to_quat
+from tripteron_rps.rps.kinematics import kinematics, singularity_ratio
 
 TOL_KIN = 1e-12
 FAIL = 1e-3
@@ -22,8 +24,8 @@ FAIL = 1e-3
 def model():
     traj = random_trajectory(21, n=80)
     kin = kinematics(PARAMS, traj.t, traj.q, traj.qd, traj.qdd)
-    links = rps.link_states(PARAMS, kin)
-    return traj, kin, links, rps.subsystems(PARAMS, kin, links)
+    links = rps_ref.link_states(PARAMS, kin)
+    return traj, kin, links, rps_ref.subsystems(PARAMS, kin, links)
 
 
 def test_denoc_twists_are_the_links_motion(model):
@@ -53,7 +55,7 @@ def test_denoc_twists_are_the_links_motion(model):
 
 def _eps_dot(kin, links):
     R3 = links["R_upper"][:, 0]
-    e7 = tr.spatial.rot_to_quat(np.swapaxes(R3, 1, 2) @ links["R8"])
+    e7 = rot_to_quat(np.swapaxes(R3, 1, 2) @ links["R8"])
     w_rel = denoc.matvec(np.swapaxes(R3, 1, 2),
                          kin["omega"] - kin["theta_dot"][:, :1] * PARAMS.revolute_axes[0])
     return denoc.euler_parameter_rates(e7, w_rel)[1]
@@ -134,5 +136,5 @@ def test_paper_literal_trajectory_in_workspace():
     assert traj.q.min() > 0.26 and traj.q.max() < 0.34
     kin = kinematics(PARAMS, traj.t, traj.q, traj.qd, traj.qdd)
     assert singularity_ratio(PARAMS, kin["J"], exact=True).min() > 0.4
-    subs = rps.subsystems(PARAMS, kin, rps.link_states(PARAMS, kin))
+    subs = rps_ref.subsystems(PARAMS, kin, rps_ref.link_states(PARAMS, kin))
     assert subs[2]["e7"][:, 0].min() > 0.6

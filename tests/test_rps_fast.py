@@ -3,7 +3,7 @@
 Closed-form solves with the closure Jacobian against LAPACK; the component-first helpers
 (`tripteron_rps.soa`) against `tripteron_rps.spatial` and scipy; the leg-batched twists of
 `rps_dynamics` against the subsystem-by-subsystem DeNOC recursion with the matrices N
-(`rps.subsystems`); and eq. (32) itself, assembled here the literal way (9 x 9, N^T of every
+(`rps_ref.subsystems`); and eq. (32) itself, assembled here the literal way (9 x 9, N^T of every
 unknown's unit wrench, M of eq. 9 as a 6 x 6 matrix), satisfied by the model's actuator forces
 and multipliers.
 
@@ -18,14 +18,19 @@ import dataclasses
 
 import numpy as np
 import pytest
+from reference import denoc
+from reference import rps as rps_ref
 from scipy.spatial.transform import Rotation
 from test_rps import PARAMS, TOL_WRENCH, random_trajectory
 
 import tripteron_rps as tr
-from tripteron_rps import denoc, rps, rps_closure, rps_dynamics, soa
-from tripteron_rps import rps_kinematics as rk
-from tripteron_rps.rps_kinematics import kinematics, singularity_ratio
-from tripteron_rps.spatial import quat_mul, quat_to_rot, rot_to_quat
+from tripteron_rps import rps
+from tripteron_rps.geometry import soa
+from tripteron_rps.geometry.spatial import quat_mul, quat_to_rot, rot_to_quat
+from tripteron_rps.rps import closure as rps_closure
+from tripteron_rps.rps import dynamics as rps_dynamics
+from tripteron_rps.rps import kinematics as rk
+from tripteron_rps.rps.kinematics import kinematics, singularity_ratio
 
 TOL_SOLVE = 1e-12  # relative
 TOL_EXACT = 1e-14
@@ -136,12 +141,12 @@ def test_blocks_and_coarse_path_equal_single_samples():
 def model():
     traj = random_trajectory(9, n=150, gravity=9.81)
     kin = kinematics(PARAMS, traj.t, traj.q, traj.qd, traj.qdd)
-    links = rps.link_states(PARAMS, kin)
-    return traj, kin, links, rps.subsystems(PARAMS, kin, links)
+    links = rps_ref.link_states(PARAMS, kin)
+    return traj, kin, links, rps_ref.subsystems(PARAMS, kin, links)
 
 
 def test_leg_batched_twists_equal_the_subsystem_recursion(model):
-    """`rps_dynamics.twists` (all legs at once, Q G* = (R8 + R3)/e0) = `rps.subsystems`."""
+    """`rps_dynamics.twists` (all legs at once, Q G* = (R8 + R3)/e0) = `rps_ref.subsystems`."""
     traj, kin, _, subs = model
     fast = rps_dynamics.twists(PARAMS, rk._kinematics(PARAMS, traj.t, traj.q, traj.qd,
                                                         traj.qdd))
@@ -171,19 +176,20 @@ def test_model_solves_eq32_assembled_literally(model):
     """K z = N^T w* with K the 9 x 9 matrix of eq. (32): columns N^T of the unit wrenches of
     f_p4..f_p6 (on the upper leg along x_k, reaction on the lower leg) and of the multiplier
     components (frames #5, #7), and w* = M t_dot + W M E t - w^g with M the 6 x 6 matrix of
-    eq. (9) (errata R4, R7, R8); z from `rps.inverse_dynamics`."""
+    eq. (9) (errata R4, R7, R8); z from `rps_ref.inverse_dynamics`."""
     traj, kin, links, subs = model
     P, g = PARAMS, np.array([0.0, 0.0, -traj.gravity])
-    dyn = rps.inverse_dynamics(P, kin, traj.gravity)
+    dyn = rps_ref.inverse_dynamics(P, kin, traj.gravity)
     x, B, O_u = kin["x"], kin["B"], links["O_upper"]
     ns = len(x)
     lo, up = P.lower, P.upper
     K, b = [], []
     for s, k in zip(subs, (1, 2, 0), strict=True):
-        parts = [(lo, links["d_lower"][:, k], rps._axisym_inertia(x[:, k], lo.inertia_axial,
-                                                                   lo.inertia_transverse)),
-                 (up, links["d_upper"][:, k], rps._axisym_inertia(x[:, k], up.inertia_axial,
-                                                                   up.inertia_transverse))]
+        rod = rps_dynamics._axisym_inertia
+        parts = [(lo, links["d_lower"][:, k],
+                  rod(x[:, k], lo.inertia_axial, lo.inertia_transverse)),
+                 (up, links["d_upper"][:, k],
+                  rod(x[:, k], up.inertia_axial, up.inertia_transverse))]
         masses = [lo.mass, up.mass]
         if k == 0:
             I8 = kin["R"] @ (P.platform_inertia_com[:, None] * np.swapaxes(kin["R"], 1, 2))

@@ -29,14 +29,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import load_params, load_trajectory, solve_array, workspace
-from tripteron_rps.engines import mujoco as mj
-from tripteron_rps.engines import mujoco_forward
-from tripteron_rps.engines import pinocchio as pe
+from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
+from tripteron_rps.engines.mujoco_engine import inverse as mj
+from tripteron_rps.engines.pinocchio_engine import inverse as pe
 from tripteron_rps.errors import TripteronRpsError, WorkspaceError
 from tripteron_rps.params import MODELS_DIR
-from tripteron_rps.rps_kinematics import kinematics as rps_kinematics
+from tripteron_rps.rps.kinematics import kinematics as rps_kinematics
 from tripteron_rps.trajectory import Trajectory, peek_mechanism
-from tripteron_rps.tripteron_kinematics import singularity_measure
+from tripteron_rps.tripteron.kinematics import singularity_measure
 
 MODELS = ("analytic", "pinocchio", "mujoco")
 NEWTON = 1e-14  # [m] the loosest closure tolerance of the three models (Pinocchio's)

@@ -23,8 +23,8 @@ import tripteron_cases as tc
 
 from tripteron_rps import tripteron
 from tripteron_rps.errors import WorkspaceError
-from tripteron_rps.tripteron import kinematics, solve
-from tripteron_rps.tripteron_kinematics import singularity_measure
+from tripteron_rps.tripteron.dynamics import kinematics, solve
+from tripteron_rps.tripteron.kinematics import singularity_measure
 
 CASES = ["eq71", "multisine0", "multisine1", "random0", "random1"]
 

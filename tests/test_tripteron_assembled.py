@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 import tripteron_cases as tc
 
-from tripteron_rps.tripteron import kinematics, solve
+from tripteron_rps.tripteron.dynamics import kinematics, solve
 
 
 def normal_basis(axis):

@@ -16,7 +16,7 @@ import pytest
 import tripteron_cases as tc
 
 from tripteron_rps.errors import WorkspaceError
-from tripteron_rps.tripteron import kinematics, solve
+from tripteron_rps.tripteron.dynamics import kinematics, solve
 
 MISS = 1e-3
 I_, J_, K_ = np.eye(3)

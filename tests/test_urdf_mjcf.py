@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from test_conformance import ROBOTS, robots_dir
 
-from tripteron_rps.engines.urdf_mjcf import mjcf_xml, mjspec_from_urdf
+from tripteron_rps.engines.mujoco_engine.urdf_mjcf import mjcf_xml, mjspec_from_urdf
 
 TOL_ROUND_TRIP = 1e-15  # relative to each array's largest entry: a few ulp
 FIELDS = (

@@ -14,14 +14,14 @@ from .columns import COLUMNS
 from .errors import InputError, TripteronRpsError
 
 __all__ = ["MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_detailed"]
-_ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
+_ANALYTIC = {"tripteron": "tripteron_rps.tripteron.dynamics", "rps": "tripteron_rps.rps.dynamics"}
 
 
 def _module(model):
     if model == "analytic":
         return None
     # Engines are imported lazily: the analytical models work without MuJoCo or Pinocchio.
-    return importlib.import_module(f"tripteron_rps.engines.{model}")
+    return importlib.import_module(f"tripteron_rps.engines.{model}_engine.inverse")
 
 
 def _check(params, traj, model, variant):
@@ -56,12 +56,12 @@ def _engine_run(params, traj, model, variant):
     from .engines import state
 
     if model == "pinocchio":
-        from .engines import pinocchio
+        from .engines.pinocchio_engine import inverse as pinocchio
 
         res = pinocchio.solve_detailed(params, traj, variant)
         names, values = state.state_table(*state.pinocchio_names(res.model), res.q, res.v, res.a)
         return res.table, names, values, "pinocchio: " + res.summary()
-    from .engines import mujoco
+    from .engines.mujoco_engine import inverse as mujoco
 
     table, rep = mujoco.solve_with_report(params, traj, variant)
     names, values = state.state_table(*state.mujoco_names(mujoco.engine(params, variant).m),

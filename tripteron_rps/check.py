@@ -48,7 +48,7 @@ def check(path_or_name, out, err):
         out: Stream of the report lines.
         err: Stream of the ``error:`` lines.
     """
-    from .engines.pinocchio_generic import NEWTON_TOL, PinocchioMechanism
+    from .engines.pinocchio_engine.generic import NEWTON_TOL, PinocchioMechanism
 
     try:
         mech = load_mechanism(path_or_name)

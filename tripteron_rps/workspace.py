@@ -12,7 +12,8 @@ so all models refuse the same samples with the same message.
 
 from __future__ import annotations
 
-from . import rps_kinematics, tripteron_kinematics
+from .rps import kinematics as rps_kinematics
+from .tripteron import kinematics as tripteron_kinematics
 
 
 def check(params, traj):

@@ -27,7 +27,7 @@ from tripteron_rps.engines import rk4
 from .compare import error_row
 
 ACT = {"tripteron": ["act_x", "act_y", "act_z"], "rps": ["act_1", "act_2", "act_3"]}
-ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
+ANALYTIC = {"tripteron": "tripteron_rps.tripteron.dynamics", "rps": "tripteron_rps.rps.dynamics"}
 #: Replay window of ``drift_window`` [s]: short enough that the open-loop instability amplifies
 #: an error by a bounded factor (gates.toml gives the measured figures), long enough that a 1 %
 #: mass error in the actuator forces drifts far above the gate.
@@ -82,7 +82,7 @@ def forward_rows(params, traj, analytic_table, tiers, engines=("pinocchio", "muj
     expected = actuated(params, traj, "qdd")
     rows = []
     for engine in engines:
-        module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
+        module = importlib.import_module(f"tripteron_rps.engines.{engine}_engine.forward")
         acc = module.forward_accelerations(params, traj, act)
         rows.append(error_row(mech, traj.name, engine, "-", "forward_acc", acc - expected, tiers))
     return rows
@@ -123,7 +123,7 @@ def window_drift(engine, params, fine, act, reference, every, windows=None):
     Returns:
         shape (W,), one figure per window.
     """
-    module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
+    module = importlib.import_module(f"tripteron_rps.engines.{engine}_engine.forward")
     extra = {"substep": MUJOCO_SUBSTEP} if engine == "mujoco" else {}
     pos = module.simulate(params, fine, act, restart_every=every, windows=windows, **extra)
     return window_worst(np.linalg.norm(pos - reference, axis=1), every)

@@ -238,7 +238,7 @@ def _check_table(mech, sub):
 
 
 def _notes():
-    from tripteron_rps.engines import mjcf
+    from tripteron_rps.engines.mujoco_engine import build as mjcf
 
     soft = f"solref {mjcf.SOLREF}, solimp {mjcf.SOLIMP}"
     return ["## Notes on the checks", "",

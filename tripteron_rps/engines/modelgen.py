@@ -31,10 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tripteron_rps import tripteron_kinematics
 from tripteron_rps.engines.closed_loop import Closure
 from tripteron_rps.errors import InputError
 from tripteron_rps.params import MODELS_DIR, load_params
+from tripteron_rps.tripteron import kinematics as tripteron_kinematics
 
 GENERATED_DIR = MODELS_DIR / "generated"
 #: Generated file name -> (mechanism, variant).
@@ -403,7 +403,7 @@ def _mjcf_hook(out_dir):
     module exists, so that one command (`make models`) regenerates URDF and MJCF.
     """
     try:
-        from tripteron_rps.engines import mjcf
+        from tripteron_rps.engines.mujoco_engine import build as mjcf
     except ImportError:
         return []
     writer = getattr(mjcf, "write_generated", None)

@@ -17,8 +17,8 @@ from ..errors import InputError, TripteronRpsError
 from ..mechanism.description import output_columns
 
 _ENGINES = {
-    "pinocchio": "tripteron_rps.engines.pinocchio_generic",
-    "mujoco": "tripteron_rps.engines.mujoco_generic",
+    "pinocchio": "tripteron_rps.engines.pinocchio_engine.generic",
+    "mujoco": "tripteron_rps.engines.mujoco_engine.generic",
 }
 
 

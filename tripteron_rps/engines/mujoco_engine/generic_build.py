@@ -26,7 +26,7 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from tripteron_rps.engines.urdf_mjcf import merge_massless_chains, mjspec_from_urdf
+from tripteron_rps.engines.mujoco_engine.urdf_mjcf import merge_massless_chains, mjspec_from_urdf
 from tripteron_rps.errors import InputError
 
 #: Equality solver parameters of `forward_model`: time constant [s], damping ratio; the

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import soa
-from .soa import cross, dot, matvec, matvec_t, quat_mul, quat_to_rot, rotvec_quat
+from ..geometry import soa
+from ..geometry.soa import cross, dot, matvec, matvec_t, quat_mul, quat_to_rot, rotvec_quat
 
 CLOSURE_TOL = 1e-14  # [m] Newton stops when every closure residual is below this ...
 POLISH_STEP = 1e-8  # [m] ... and its last step was at most this (else one more step),

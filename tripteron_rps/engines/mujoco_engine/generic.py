@@ -37,7 +37,8 @@ import numpy as np
 
 from tripteron_rps import closed_loop as cl
 from tripteron_rps import closed_loop_batch as cb
-from tripteron_rps.engines import generic, mujoco_build
+from tripteron_rps.engines import generic
+from tripteron_rps.engines.mujoco_engine import generic_build as mujoco_build
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.mechanism import structure
 from tripteron_rps.mechanism.description import effective_gravity

@@ -19,7 +19,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tripteron_rps.engines import mujoco_build
+from tripteron_rps.engines.mujoco_engine import generic_build as mujoco_build
 
 
 def forward_accelerations(engine, q, qd, act, method="mujoco"):

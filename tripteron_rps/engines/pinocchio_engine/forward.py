@@ -38,7 +38,7 @@ import numpy as np
 import pinocchio as pin
 
 from tripteron_rps.engines import modelgen, rk4
-from tripteron_rps.engines import pinocchio as pin_engine
+from tripteron_rps.engines.pinocchio_engine import inverse as pin_engine
 
 PROX_MU = 1e-3  # [m/s^2 / N] proximal regularisation of constraintDynamics (module docstring)
 PROX_TOL = 1e-10  # [N] stop when no multiplier changes by more between proximal iterations

@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import TRIPTERON_COLUMNS, TRIPTERON_JOINTS
-from .errors import InputError
-from .tripteron_kinematics import Z_UP, cross3, dot3, ik_internal, kinematics
+from ..columns import TRIPTERON_COLUMNS, TRIPTERON_JOINTS
+from ..errors import InputError
+from .kinematics import Z_UP, cross3, dot3, ik_internal, kinematics
 
 __all__ = ["solve", "kinematics", "joint_wrenches", "energy_rate"]
 

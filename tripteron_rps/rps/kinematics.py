@@ -25,17 +25,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import soa
-from .errors import WorkspaceError
-from .rps_closure import (
-    constraint_jacobian,
-    jacobian,
-    newton,
-    pose_rates,
-    singularity_ratio,
-    state,
-)
-from .soa import dot, quat_mul, rotvec_quat
+from ..errors import WorkspaceError
+from ..geometry import soa
+from ..geometry.soa import dot, quat_mul, rotvec_quat
+from .closure import constraint_jacobian, jacobian, newton, pose_rates, singularity_ratio, state
 
 JUMP_TOL = 1e-3  # [m] largest accepted predictor-to-solution distance (|dp| + r_p |dtheta|)
 CHUNK_MAX = 4096  # samples per batched Newton solve of the sequential sweep

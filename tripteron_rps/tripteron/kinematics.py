@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .errors import WorkspaceError
+from ..errors import WorkspaceError
 
 Z_UP = np.array([0.0, 0.0, 1.0]).reshape(3, 1, 1)  # world +z, component-major
 

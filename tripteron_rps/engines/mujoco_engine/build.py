@@ -39,7 +39,7 @@ import numpy as np
 
 from tripteron_rps.columns import RPS_JOINTS, RPS_LEGS, TRIPTERON_JOINTS, TRIPTERON_LIMBS
 from tripteron_rps.engines import modelgen
-from tripteron_rps.engines.urdf_mjcf import mjcf_xml, mjspec_from_urdf
+from tripteron_rps.engines.mujoco_engine.urdf_mjcf import mjcf_xml, mjspec_from_urdf
 
 #: Tripteron EE position of the `home` keyframe [m]: the centre of the paper's eq. (71).
 TRIPTERON_HOME = np.array([0.7, 0.4, 0.2])

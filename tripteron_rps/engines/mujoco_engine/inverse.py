@@ -50,8 +50,9 @@ import numpy as np
 from tripteron_rps import workspace
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import mjcf, modelgen
-from tripteron_rps.engines import mujoco_passes as passes
+from tripteron_rps.engines import modelgen
+from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import passes
 from tripteron_rps.errors import WorkspaceError
 
 _WARNED = set()  # MuJoCo warning texts already printed by this process
@@ -496,13 +497,13 @@ def solve(params, traj, variant="modified"):
 
 def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
     """Actuated accelerations of MuJoCo's forward dynamics (`mujoco_forward`), shape (N, 3)."""
-    from tripteron_rps.engines import mujoco_forward
+    from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
 
     return mujoco_forward.forward_accelerations(params, traj, act, variant, method)
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco"):
     """RK4 simulation with MuJoCo's forward dynamics (`mujoco_forward.simulate`), (N_out, 3)."""
-    from tripteron_rps.engines import mujoco_forward
+    from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
 
     return mujoco_forward.simulate(params, fine, act, t_end, variant, method)

@@ -15,8 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tripteron_rps.geometry.spatial import quat_to_rot, skew
+
 from . import denoc
-from .spatial import quat_to_rot, skew
 
 JOINT_DOF = {"revolute": 1, "prismatic": 1, "spherical": 3}
 

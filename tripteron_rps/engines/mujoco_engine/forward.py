@@ -22,7 +22,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tripteron_rps.engines import mjcf, rk4
+from tripteron_rps.engines import rk4
+from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.errors import TripteronRpsError
 
 #: Largest RK4 sub-step of `simulate` [s]. The equality time constant is max(2 ms, twice the
@@ -34,7 +35,7 @@ BAUMGARTE = 50.0
 
 
 def _engine(params, variant="modified"):
-    from tripteron_rps.engines import mujoco as mj
+    from tripteron_rps.engines.mujoco_engine import inverse as mj
 
     return mj.engine(params, variant)
 

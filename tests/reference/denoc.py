@@ -1,4 +1,4 @@
-"""DeNOC building blocks for open chains (Decoupled Natural Orthogonal Complement matrices).
+"""DeNOC building blocks for open chains, samples-first: the tests' reference form.
 
 Rahmani Hanzaki and Yoosefi, eqs. (1)-(15) (after Saha 1999), corrected where the print is
 wrong (docs/errata.md). Conventions, used throughout:
@@ -12,16 +12,16 @@ wrong (docs/errata.md). Conventions, used throughout:
   degrees of freedom (k = 1 for revolute and prismatic joints: the paper's p_i; k = 3 for a
   spherical joint in Euler parameters).
 
-The generic serial/tree chain (`OpenChain`, `chain_inverse_dynamics`) is built from the same
-blocks; `tripteron_rps.rps` uses the blocks on its three opened subsystems.
+The generic serial/tree chain (`denoc_chain.OpenChain`, `chain_inverse_dynamics`) is built from
+the same blocks; `rps.subsystems` uses them on the 3-RPS's three opened subsystems, which the
+library's fast form (`tripteron_rps.rps.denoc`, `tripteron_rps.rps.dynamics`) is tested against.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import soa
-from .spatial import skew
+from tripteron_rps.geometry.spatial import skew
 
 E_MATRIX = np.diag([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # E_i of eq. (9), shape (6, 6)
 
@@ -406,53 +406,3 @@ def spherical_motion_rate(R_parent, omega_parent, omega_rel_parent, rate_term):
     """
     r = cross3(omega_parent, matvec(R_parent, omega_rel_parent)) + matvec(R_parent, rate_term)
     return np.concatenate([r, np.zeros_like(r)], axis=-1)
-
-
-# Component-first forms (`tripteron_rps.soa`: vectors (3, ..., N), samples last) of the blocks
-# above, for the fast models: a twist is the pair (omega, v), a wrench the pair (n, f).
-
-
-def child_twist_cf(w_p, v_p, a, dw, dv):
-    """``t_i = A_{i,p} t_p + P_i theta_dot_i`` (eqs. 2-4): ``(omega_i, v_i)``.
-
-    Args:
-        w_p, v_p: Parent twist (angular velocity, velocity of O_p), (3, ..., N).
-        a: ``r_Op - r_Oi`` [m] (`twist_propagation`), (3, ..., N).
-        dw, dv: ``P_i theta_dot_i`` (angular, linear parts), broadcastable.
-    """
-    return w_p + dw, v_p + soa.cross(a, w_p) + dv
-
-
-def child_twist_rate_cf(al_p, acc_p, w_p, a, a_dot, dal, dacc):
-    """``t_dot_i = A t_dot_p + A_dot t_p + P_i theta_ddot_i + P_dot_i theta_dot_i`` (`twist_rates`).
-
-    Args:
-        al_p, acc_p, w_p: Parent angular acceleration, acceleration of O_p, angular velocity.
-        a, a_dot: ``r_Op - r_Oi`` and its rate ``v(O_p) - v(O_i)``.
-        dal, dacc: ``P_i theta_ddot_i + P_dot_i theta_dot_i`` (angular, linear parts).
-    """
-    return al_p + dal, acc_p + soa.cross(a, al_p) + soa.cross(a_dot, w_p) + dacc
-
-
-def transfer_wrench_cf(n, f, r_from, r_to):
-    """``A^T w`` (eq. 24, `transfer_wrench`): the wrench (n about r_from, f) about r_to."""
-    return n + soa.cross(r_from - r_to, f), f
-
-
-def newton_euler_cf(mass, d, w, al, acc, inertia_omega, inertia_alpha, g):
-    """``w* = M t_dot + W M E t - w^gravity`` about O_i (eqs. 8-9, errata R4): ``(n, f)``.
-
-    With ``M = [[I_O, m skew(d)], [-m skew(d), m 1]]`` (errata R4) this is `newton_euler`
-    minus `gravity_wrench`, without forming M, W or E: ``n = I_O alpha + omega x I_O omega
-    + d x m (a - g)``, ``f = m (a + alpha x d + omega x (omega x d) - g)``; the caller
-    supplies ``I_O omega`` and ``I_O alpha`` (cheap for a rod or a rotated diagonal inertia).
-
-    Args:
-        mass: [kg]. d: O_i to the CoM [m], (3, ..., N).
-        w, al, acc: Twist and rate parts: omega, alpha, a(O_i).
-        inertia_omega, inertia_alpha: ``I_O omega``, ``I_O alpha``.
-        g: Gravitational acceleration [m/s^2], (3, 1).
-    """
-    n = inertia_alpha + soa.cross(w, inertia_omega) + soa.cross(d, mass * (acc - g))
-    f = mass * (acc + soa.cross(al, d) + soa.cross(w, soa.cross(w, d)) - g)
-    return n, f

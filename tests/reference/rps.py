@@ -11,30 +11,25 @@ with G* = (R + 1)/e0 (eq. 29). Eq. (32) is solved per sample for the actuator fo
 f_p4..f_p6 and the cut-joint multipliers f85, f87 (components in frames #5, #7), then every
 joint wrench follows from per-link Newton-Euler (eq. 8). Output: docs/columns.md.
 
-The model's path is `solve`: forward kinematics (`rps_kinematics`) and the DeNOC dynamics of
-`rps_dynamics`, component-first and block by block (for speed). `link_states` and
-`subsystems` give the same quantities samples-first, subsystem by subsystem, with the
-matrices N, for the tests and for reading against the paper.
+The reference form of the 3-RPS dynamics, for the tests only: `link_states` and `subsystems` give
+samples-first, subsystem by subsystem, with the matrices N, the quantities that the library's
+fast form (`tripteron_rps.rps.dynamics`) computes all legs at once; `inverse_dynamics` returns
+the per-leg wrenches as DeNOC wrenches and the paper's multipliers f85, f87.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from . import denoc, rps_dynamics, soa
-from .columns import RPS_COLUMNS
+from tripteron_rps.geometry import soa
+from tripteron_rps.geometry.spatial import rot_to_quat
+from tripteron_rps.rps import dynamics as rps_dynamics
+from tripteron_rps.rps.kinematics import _blocks
+
+from . import denoc
 from .denoc import cross3, matvec
-from .rps_dynamics import E0_MIN
-from .rps_kinematics import _blocks, _kinematics, kinematics
-from .spatial import rot_to_quat
 
 ROT_Z_PI = np.diag([-1.0, -1.0, 1.0])  # platform frame (x to B_1) -> frame #8 (x to centroid)
-
-
-def _axisym_inertia(x, axial, transverse):
-    """Inertia of a rod about its CoM in world axes, ``I_t (1 - x x^T) + I_a x x^T``, (N, 3, 3)."""
-    xx = x[..., :, None] * x[..., None, :]
-    return transverse * (np.eye(3) - xx) + axial * xx
 
 
 def link_states(params, kin):
@@ -150,72 +145,4 @@ def inverse_dynamics(params, kin, gravity):
     return out
 
 
-def solve(params, traj):
-    """The analytical 3-RPS model: pose, actuator forces and every joint wrench per sample.
-
-    Args:
-        params: `RpsParams`.
-        traj: `Trajectory` of leg lengths d1..d3 [m] with their rates.
-
-    Returns:
-        Array (N, len(RPS_COLUMNS)) in the column order of docs/columns.md
-        (a column-major view: each column is contiguous).
-
-    Raises:
-        WorkspaceError: a leg outside (L_upper, L_lower + L_upper], no assembly, a singular
-            pose, or joint 7's e0 below `E0_MIN` (first bad sample's time and leg).
-    """
-    gravity = params.gravity if traj.gravity is None else traj.gravity
-    kin = _kinematics(params, traj.t, traj.q, traj.qd, traj.qdd, lean=True)
-    n = traj.t.size
-    table = np.empty((len(RPS_COLUMNS), n))  # one row per column, filled block by block
-    table[0], table[1:4], table[4:7], table[7:11] = traj.t, traj.q.T, kin["p"], kin["e"]
-    for sl in _blocks(n):
-        block = {k: v[..., sl] for k, v in kin.items()}
-        block["R"] = soa.quat_to_rot(block["e"])
-        dyn = rps_dynamics.block(params, block, gravity)
-        table[11:14, sl] = dyn["act"]
-        for j, joint in enumerate(("rl", "pu", "sp")):
-            moment, force = dyn[joint]
-            for k in range(3):  # (fx, fy, fz, mx, my, mz) per leg
-                row = 14 + 18 * j + 6 * k
-                table[row:row + 3, sl], table[row + 3:row + 6, sl] = force[:, k], moment[:, k]
-    return table.T
-
-
-def energy_rate(params, traj):
-    """d/dt (T + V) of the whole 3-RPS along a trajectory [W], shape (N,).
-
-    From the exact rates of the forward kinematics (no differencing), body by body at the
-    CoM: lower leg CoM ``A_k + c_l x_k``, upper leg CoM ``B_k - c_u x_k``, both turning with
-    ``theta_dot_k u_k``; the platform at its centroid. ``dT/dt = sum m v_C . a_C + w . I_C alpha``
-    (world-frame I_C; ``w . (w x I_C w) = 0``), ``dV/dt = g sum m v_Cz``. The power balance
-    ``sum_k act_k d_k' = d/dt (T + V)`` holds for exact actuator forces (the harness's
-    ``energy`` rows; `tests/test_rps.py` checks it independently).
-    """
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
-    kin = kinematics(params, traj.t, traj.q, traj.qd, traj.qdd)
-    lo, up, u = params.lower, params.upper, params.revolute_axes
-    x, xd, xdd = kin["x"], kin["x_dot"], kin["x_ddot"]
-    w, al = kin["theta_dot"][..., None] * u, kin["theta_ddot"][..., None] * u  # (N, 3, 3)
-    g = np.array([0.0, 0.0, gravity])
-
-    def power(m, v, a):
-        return m * np.einsum("...i,...i->...", v, a + g)
-
-    def spin(inertia, w, al):
-        return np.einsum("...i,...ij,...j->...", w, inertia, al)
-
-    rate = (power(lo.mass, lo.com_distance * xd, lo.com_distance * xdd)
-            + power(up.mass, kin["B_dot"] - up.com_distance * xd,
-                    kin["B_ddot"] - up.com_distance * xdd)
-            + spin(_axisym_inertia(x, lo.inertia_axial, lo.inertia_transverse), w, al)
-            + spin(_axisym_inertia(x, up.inertia_axial, up.inertia_transverse), w, al)).sum(1)
-    R = kin["R"]
-    I8 = R @ (params.platform_inertia_com[:, None] * np.swapaxes(R, -1, -2))
-    return (rate + power(params.platform_mass, kin["v"], kin["a"])
-            + spin(I8, kin["omega"], kin["alpha"]))
-
-
-__all__ = ["E0_MIN", "ROT_Z_PI", "energy_rate", "inverse_dynamics", "link_states", "solve",
-           "subsystems"]
+__all__ = ["ROT_Z_PI", "inverse_dynamics", "link_states", "subsystems"]

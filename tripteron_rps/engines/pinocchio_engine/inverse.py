@@ -50,10 +50,10 @@ import pinocchio as pin
 from tripteron_rps import progress, workspace
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import pinocchio_kinematics as kinematics
-from tripteron_rps.engines import pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import build as pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import kinematics
 from tripteron_rps.errors import WorkspaceError
-from tripteron_rps.spatial import rot_to_quat
+from tripteron_rps.geometry.spatial import rot_to_quat
 
 _Engine = pinocchio_state.Engine  # the engine state (tests build one from a system)
 NEWTON_TOL = kinematics.NEWTON_TOL

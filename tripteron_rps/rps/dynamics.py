@@ -1,11 +1,22 @@
-"""3-RPS DeNOC inverse dynamics, the fast form: all legs at once, component-first, in blocks.
+"""3-RPS inverse dynamics by DeNOC matrices with cut spherical joints (Rahmani Hanzaki, Yoosefi).
 
-The equations are those of `tripteron_rps.rps` (Rahmani Hanzaki and Yoosefi, eqs. 17-34, with
-errata R6-R10), evaluated on the component-first arrays of `tripteron_rps.soa` for one block of
-samples, with the three legs side by side: leg k's lower link (#2, #4, #6) and upper link
-(#3, #5, #7) are links 1, 2 of its subsystem (III, I, II), and the platform #8 is link 3 of
-III. `tripteron_rps.rps.subsystems` is the reference form (with the matrices N) that the tests
-compare these twists with.
+Paper numbering: leg k has revolute joint k at A_k, prismatic joint k+3 and spherical
+joint k+6 at B_k; lower legs are links #2, #4, #6, upper legs #3, #5, #7, the platform #8.
+Joints 8 and 9 (B_2, B_3) are cut, which leaves three open subsystems (section 4):
+I = (#4, #5), II = (#6, #7), III = (#2, #3, #8). Link frames (the paper's, with this project's
+inertia axes): lower leg origin A_k, axes (x_k, u_k x x_k, u_k); upper leg origin at its lower
+end ``A_k + (d_k - L_upper) x_k``, axes (u_k, x_k x u_k, x_k); platform #8 origin B_1, x toward
+the centroid, z the normal. Joint 7's relative orientation (#8 in #3) is in Euler parameters
+with G* = (R + 1)/e0 (eq. 29). Eq. (32) is solved per sample for the actuator forces
+f_p4..f_p6 and the cut-joint multipliers f85, f87 (components in frames #5, #7), then every
+joint wrench follows from per-link Newton-Euler (eq. 8). Output: docs/columns.md.
+
+`solve` is the model's path: forward kinematics (`rps.kinematics`), then the dynamics below
+(`block`) on the component-first arrays of `geometry.soa`, all legs at once, block by block
+(for speed), errata R6-R10. Leg k's lower link (#2, #4, #6) and upper link (#3, #5, #7) are
+links 1, 2 of its subsystem (III, I, II), and the platform #8 is link 3 of III. The tests
+compare these twists with the reference form (samples-first, with the matrices N) in
+`tests/reference/rps.py`.
 
 1. Twists and their rates by the recursion ``t_i = A_{i,p} t_p + P_i theta_dot_i`` (eqs. 2-4,
    19-21, 26-29; errata R3, R9, R10), joint 7 in Euler parameters (``Q G* = (R8 + R3)/e0``).
@@ -13,7 +24,7 @@ compare these twists with.
 3. ``N^T w*`` and ``N^T`` of the unit wrenches of the multipliers f85, f87 (eqs. 24-25, 31,
    errata R8) by the backward recursion of ``N^T = N_d^T N_l^T``: each link's wrench moved to
    its parent's origin (``A^T``, eq. 24) and added to the parent's, leaves first; joint j's
-   row is ``P_j^T`` of the sum (`tripteron_rps.denoc.n_matrix` gives N itself).
+   row is ``P_j^T`` of the sum (the reference `n_matrix` gives N itself).
 4. Eq. (32) ``N^T w^lambda z = N^T w*`` solved exactly by elimination in its structure: the
    actuator columns are unit vectors of the prismatic rows (errata R7b); the revolute rows of
    legs 2 and 3 pivot on f85_y, f87_y (their coefficient is -d_k, never small); the revolute row
@@ -25,11 +36,13 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import soa
+from ..columns import RPS_COLUMNS
+from ..errors import WorkspaceError
+from ..geometry import soa
+from ..geometry.soa import cross, dot, matvec, matvec_t
+from .closure import constants
 from .denoc import child_twist_cf, child_twist_rate_cf, newton_euler_cf, transfer_wrench_cf
-from .errors import WorkspaceError
-from .rps_closure import constants
-from .soa import cross, dot, matvec, matvec_t
+from .kinematics import _blocks, _kinematics, kinematics
 
 E0_MIN = 1e-6  # [-] smallest admissible Euler parameter e0 of joint 7 (G* has 1/e0, errata R3)
 
@@ -193,3 +206,76 @@ def block(params, kin, gravity):
     rl_n = nl + pu_n + cross(O_u - A, pu_f)  # lower: w* = rl - (pu moved to A_k)
     return {"act": act, "f85": f85, "f87": f87, "rl": (rl_n, fl + pu_f), "pu": (pu_n, pu_f),
             "sp": (np.zeros_like(sp_f), sp_f)}
+
+
+def _axisym_inertia(x, axial, transverse):
+    """Inertia of a rod about its CoM in world axes, ``I_t (1 - x x^T) + I_a x x^T``, (N, 3, 3)."""
+    xx = x[..., :, None] * x[..., None, :]
+    return transverse * (np.eye(3) - xx) + axial * xx
+
+
+def solve(params, traj):
+    """The analytical 3-RPS model: pose, actuator forces and every joint wrench per sample.
+
+    Args:
+        params: `RpsParams`.
+        traj: `Trajectory` of leg lengths d1..d3 [m] with their rates.
+
+    Returns:
+        Array (N, len(RPS_COLUMNS)) in the column order of docs/columns.md
+        (a column-major view: each column is contiguous).
+
+    Raises:
+        WorkspaceError: a leg outside (L_upper, L_lower + L_upper], no assembly, a singular
+            pose, or joint 7's e0 below `E0_MIN` (first bad sample's time and leg).
+    """
+    gravity = params.gravity if traj.gravity is None else traj.gravity
+    kin = _kinematics(params, traj.t, traj.q, traj.qd, traj.qdd, lean=True)
+    n = traj.t.size
+    table = np.empty((len(RPS_COLUMNS), n))  # one row per column, filled block by block
+    table[0], table[1:4], table[4:7], table[7:11] = traj.t, traj.q.T, kin["p"], kin["e"]
+    for sl in _blocks(n):
+        part = {k: v[..., sl] for k, v in kin.items()}
+        part["R"] = soa.quat_to_rot(part["e"])
+        dyn = block(params, part, gravity)
+        table[11:14, sl] = dyn["act"]
+        for j, joint in enumerate(("rl", "pu", "sp")):
+            moment, force = dyn[joint]
+            for k in range(3):  # (fx, fy, fz, mx, my, mz) per leg
+                row = 14 + 18 * j + 6 * k
+                table[row:row + 3, sl], table[row + 3:row + 6, sl] = force[:, k], moment[:, k]
+    return table.T
+
+
+def energy_rate(params, traj):
+    """d/dt (T + V) of the whole 3-RPS along a trajectory [W], shape (N,).
+
+    From the exact rates of the forward kinematics (no differencing), body by body at the
+    CoM: lower leg CoM ``A_k + c_l x_k``, upper leg CoM ``B_k - c_u x_k``, both turning with
+    ``theta_dot_k u_k``; the platform at its centroid. ``dT/dt = sum m v_C . a_C + w . I_C alpha``
+    (world-frame I_C; ``w . (w x I_C w) = 0``), ``dV/dt = g sum m v_Cz``. The power balance
+    ``sum_k act_k d_k' = d/dt (T + V)`` holds for exact actuator forces (the harness's
+    ``energy`` rows; `tests/test_rps.py` checks it independently).
+    """
+    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    kin = kinematics(params, traj.t, traj.q, traj.qd, traj.qdd)
+    lo, up, u = params.lower, params.upper, params.revolute_axes
+    x, xd, xdd = kin["x"], kin["x_dot"], kin["x_ddot"]
+    w, al = kin["theta_dot"][..., None] * u, kin["theta_ddot"][..., None] * u  # (N, 3, 3)
+    g = np.array([0.0, 0.0, gravity])
+
+    def power(m, v, a):
+        return m * np.einsum("...i,...i->...", v, a + g)
+
+    def spin(inertia, w, al):
+        return np.einsum("...i,...ij,...j->...", w, inertia, al)
+
+    rate = (power(lo.mass, lo.com_distance * xd, lo.com_distance * xdd)
+            + power(up.mass, kin["B_dot"] - up.com_distance * xd,
+                    kin["B_ddot"] - up.com_distance * xdd)
+            + spin(_axisym_inertia(x, lo.inertia_axial, lo.inertia_transverse), w, al)
+            + spin(_axisym_inertia(x, up.inertia_axial, up.inertia_transverse), w, al)).sum(1)
+    R = kin["R"]
+    I8 = R @ (params.platform_inertia_com[:, None] * np.swapaxes(R, -1, -2))
+    return (rate + power(params.platform_mass, kin["v"], kin["a"])
+            + spin(I8, kin["omega"], kin["alpha"]))

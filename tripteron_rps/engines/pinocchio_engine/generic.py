@@ -19,10 +19,10 @@ import re
 import numpy as np
 import pinocchio as pin
 
-from .. import closed_loop as cl
-from ..errors import InputError
-from ..mechanism.description import effective_gravity
-from . import generic
+from ... import closed_loop as cl
+from ...errors import InputError
+from ...mechanism.description import effective_gravity
+from .. import generic
 
 NEWTON_TOL = generic.NEWTON_TOL
 
