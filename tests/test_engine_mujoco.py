@@ -187,14 +187,14 @@ def test_rps_inertias_and_placements(params):
 
 def _sample0(p, variant, traj):
     """Engine state at sample 0 with the multipliers written: (engine, tau, lam, report)."""
-    from tripteron_rps.engines import closed_loop as cl
+    from tripteron_rps.engines import actuation
 
     e = mj.engine(p, variant)
     e.m.opt.gravity[:] = [0.0, 0.0, -traj.effective_gravity(p)]
     a, ad, add = e.inputs(traj)
     res = e.start(traj, a[0])
     qd, qdd, tau_tree = e.rates(res.jac, ad[0], add[0])
-    tau, lam, report = cl.solve_actuation(e.selection, res.jac, tau_tree)
+    tau, lam, report = actuation.solve_actuation(e.selection, res.jac, tau_tree)
     e.load_state(res.q, qd, qdd)
     e.raw_wrenches(lam)
     return e, tau, lam, report, res

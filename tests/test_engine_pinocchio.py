@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 import pytest
+from reference import closure_rows as rows
 from tripteron_cases import eq71
 
 import tripteron_rps as tr
@@ -135,7 +136,7 @@ def _eval(model, data, closures, ids, q, v=None):
     frames = []
     for fid in ids:
         o = data.oMf[fid]
-        f = cl.FrameKinematics(o.translation.copy(), o.rotation.copy(),
+        f = rows.FrameKinematics(o.translation.copy(), o.rotation.copy(),
                                pin.getFrameJacobian(model, data, fid, pin.LOCAL_WORLD_ALIGNED))
         if v is not None:
             f.drift = pin.getFrameClassicalAcceleration(model, data, fid,
@@ -151,12 +152,12 @@ def test_closure_jacobian_and_drift_match_finite_differences():
     model, closures, ids, q, v = _closure_case()
     data, h, fd_tol = model.createData(), 1e-6, 1e-8
     fa, fb = _eval(model, data, closures, ids, q, v)
-    jac, drift = cl.jacobian(closures, fa, fb), cl.drift(closures, fa, fb, v)
+    jac, drift = rows.jacobian(closures, fa, fb), rows.drift(closures, fa, fb, v)
     plus = _eval(model, data, closures, ids, pin.integrate(model, q, h * v))
     minus = _eval(model, data, closures, ids, pin.integrate(model, q, -h * v))
-    dc = (cl.residual(closures, *plus) - cl.residual(closures, *minus)) / (2 * h)
+    dc = (rows.residual(closures, *plus) - rows.residual(closures, *minus)) / (2 * h)
     np.testing.assert_allclose(jac @ v, dc, atol=fd_tol)
-    djv = (cl.jacobian(closures, *plus) @ v - cl.jacobian(closures, *minus) @ v) / (2 * h)
+    djv = (rows.jacobian(closures, *plus) @ v - rows.jacobian(closures, *minus) @ v) / (2 * h)
     np.testing.assert_allclose(drift, djv, atol=fd_tol * 10)
     assert [c.n_rows for c in closures] == [3, 4, 5, 6]
 
@@ -182,13 +183,13 @@ def test_closure_set_equals_the_per_frame_rows():
     omega = np.einsum("nskiv,nv->nski", jac[:, :, :, 3:], qd)
     batch = cs.drift_batch(rots[:, 0], acc[:, 0], omega[:, 0], rots[:, 1], acc[:, 1], omega[:, 1])
     for i in range(n):
-        fa, fb = ([cl.FrameKinematics(pos[i, s, j], rots[i, s, j], jac[i, s, j], acc[i, s, j])
+        fa, fb = ([rows.FrameKinematics(pos[i, s, j], rots[i, s, j], jac[i, s, j], acc[i, s, j])
                    for j in range(k)] for s in (0, 1))
         res, jc = cs.residual_jacobian(pos[i, 0], rots[i, 0], jac[i, 0], pos[i, 1], rots[i, 1],
                                        jac[i, 1])
-        np.testing.assert_allclose(res, cl.residual(closures, fa, fb), atol=ROUNDOFF)
-        np.testing.assert_allclose(jc, cl.jacobian(closures, fa, fb), atol=ROUNDOFF)
-        ref = cl.drift(closures, fa, fb, qd[i])
+        np.testing.assert_allclose(res, rows.residual(closures, fa, fb), atol=ROUNDOFF)
+        np.testing.assert_allclose(jc, rows.jacobian(closures, fa, fb), atol=ROUNDOFF)
+        ref = rows.drift(closures, fa, fb, qd[i])
         np.testing.assert_allclose(cs.drift(rots[i, 0], jac[i, 0], acc[i, 0], rots[i, 1],
                                             jac[i, 1], acc[i, 1], qd[i]), ref, atol=ROUNDOFF)
         np.testing.assert_allclose(batch[i], ref, atol=ROUNDOFF)

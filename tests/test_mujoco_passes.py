@@ -28,6 +28,7 @@ import numpy as np
 import pytest
 
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import actuation
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.engines.mujoco_engine import forward as mf
@@ -94,7 +95,7 @@ def test_passes_equal_the_per_sample_engine_calls(mech, variant):
     traj = _trajectory(mech, np.linspace(0.0, 0.3, 31))
     kin = e.kinematics(traj, p.gravity)
     assert kin["residual"].max() <= mj.TOL_CLOSE_FALLBACK
-    tau, lam, report = cl.solve_actuation(e.selection, kin["jac"], kin["tau_tree"])
+    tau, lam, report = actuation.solve_actuation(e.selection, kin["jac"], kin["tau_tree"])
     null = report.nullspace[:, e.act.size:]
     cfrc, com, _sites, _pos, _quat = passes.wrench_pass(e, kin["q"], kin["qd"], kin["qdd"],
                                                           lam, null)

@@ -4,14 +4,15 @@ An engine models a parallel mechanism as a kinematic tree (nq, nv coordinates) p
 closures (`Closure`). Each closure joins a frame C_A fixed on the first-named body A to a frame
 C_B fixed on the second-named body B; the two coincide in an assembled configuration. The
 engine supplies, per closure and per frame, the world pose, the frame Jacobian and the
-velocity-product acceleration (`FrameKinematics`); this module turns them into
+velocity-product acceleration, stacked over the closures; this module turns them into
 
-* constraint residuals, Jacobian J_c (m, nv) and drift J_c' qd (m,), so that the loop
-  closures read c(q) = 0, J_c qd = 0, J_c qdd + drift = 0;
+* constraint residuals, Jacobian J_c (m, nv) and drift J_c' qd (m,) (`ClosureSet`), so that the
+  loop closures read c(q) = 0, J_c qd = 0, J_c qdd + drift = 0;
 * a Newton solve of c(q) = 0 for the passive coordinates, the actuated ones held fixed
-  (`newton_passive`), and the passive rates from the Jacobian (`complete_rates`);
-* the least-squares solve of [S  J_c^T] [tau; lambda] = M qdd + h with rank and condition
-  number (`solve_actuation`), and the wrench of each closure (`closure_wrench`).
+  (`newton_passive`);
+* the wrench of each closure from its multipliers (`closure_wrench_batch`).
+
+The passive rates and the [S  J_c^T] solve are in `engines.actuation`.
 
 Closure kinds and rows (world axes; u_A, w_B unit vectors of C_A and C_B):
 
@@ -28,7 +29,7 @@ kind          constraint rows                                         transmits 
 An angular row g = u_A . w_B has the velocity row g' = m . (omega_B - omega_A) with
 m = w_B x u_A, so its multiplier lambda_r is a moment lambda_r m applied to B (and -lambda_r m
 to A). The point rows' multiplier is the force on B at p_B (and its opposite on A at p_A).
-Hence `closure_wrench` returns the wrench of A on B at the joint centre, the convention of
+Hence `closure_wrench_batch` returns the wrench of A on B at the joint centre, the convention of
 docs/columns.md when A is the first-named body.
 """
 
@@ -89,100 +90,7 @@ class Closure:
         return 3 + ANGULAR_ROWS[self.kind]
 
 
-@dataclass
-class FrameKinematics:
-    """Kinematics of one closure frame in world axes, from the engine.
-
-    Attributes:
-        pos: World position of the frame origin [m], shape (3,).
-        rot: Frame axes in world (columns), shape (3, 3).
-        jac: [d(pos)/dt; angular velocity] = jac @ qd, shape (6, nv) (Pinocchio
-            ``LOCAL_WORLD_ALIGNED`` frame Jacobian; MuJoCo ``mj_jac`` jacp over jacr).
-        drift: jac' @ qd = [classical acceleration of the origin; angular acceleration] at
-            qdd = 0, shape (6,) [m/s^2, rad/s^2] (Pinocchio `getFrameClassicalAcceleration`
-            after forward kinematics with zero qdd; MuJoCo ``mj_jacDot`` @ qvel).
-    """
-
-    pos: np.ndarray
-    rot: np.ndarray
-    jac: np.ndarray | None = None
-    drift: np.ndarray | None = None
-
-
-def _cross(a, b):
-    """Cross product of two 3-vectors (np.cross costs ~20 us per call on small arrays)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2],
-                     a[0] * b[1] - a[1] * b[0]])
-
-
 _solve = solve_small
-
-
-def _angular(closure, fa, fb):
-    """World vectors (u_A, w_B) of each angular row."""
-    return [(fa.rot[:, i], fb.rot[:, j]) for i, j in _PAIRS[closure.kind]]
-
-
-def residual(closures, frames_a, frames_b):
-    """Constraint residuals c(q): [p_B - p_A [m], u_A . w_B [-] ...] per closure, shape (m,)."""
-    out = []
-    for cl, fa, fb in zip(closures, frames_a, frames_b, strict=True):
-        out.extend(fb.pos - fa.pos)
-        out.extend(u @ w for u, w in _angular(cl, fa, fb))
-    return np.asarray(out)
-
-
-def jacobian(closures, frames_a, frames_b):
-    """Constraint Jacobian J_c = dc/dq (in velocity coordinates), shape (m, nv)."""
-    rows = []
-    for cl, fa, fb in zip(closures, frames_a, frames_b, strict=True):
-        rows.append(fb.jac[:3] - fa.jac[:3])
-        for u, w in _angular(cl, fa, fb):
-            rows.append((_cross(w, u) @ (fb.jac[3:] - fa.jac[3:]))[None])
-    return np.concatenate(rows, axis=0)
-
-
-def drift(closures, frames_a, frames_b, qd):
-    """Velocity-product term J_c' qd of the closures, shape (m,): J_c qdd + drift = 0.
-
-    Point rows: a_B - a_A (classical accelerations at qdd = 0). Angular rows g = u_A . w_B:
-    g'' = m . (alpha_B - alpha_A) + m' . (omega_B - omega_A), m = w_B x u_A,
-    m' = (omega_B x w_B) x u_A + w_B x (omega_A x u_A).
-
-    Args:
-        closures, frames_a, frames_b: As for `residual`, with `jac` and `drift` set.
-        qd: Tree velocity, shape (nv,).
-    """
-    out = []
-    for cl, fa, fb in zip(closures, frames_a, frames_b, strict=True):
-        out.extend(fb.drift[:3] - fa.drift[:3])
-        if not _PAIRS[cl.kind]:
-            continue
-        om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd
-        for u, w in _angular(cl, fa, fb):
-            m = _cross(w, u)
-            m_dot = _cross(_cross(om_b, w), u) + _cross(w, _cross(om_a, u))
-            out.append(m @ (fb.drift[3:] - fa.drift[3:]) + m_dot @ (om_b - om_a))
-    return np.asarray(out)
-
-
-def closure_wrench(closures, frames_a, frames_b, lam):
-    """Wrench each closure's body A exerts on body B, world axes, about the joint centre p_B.
-
-    Args:
-        lam: Multipliers of all closures (the `jacobian` row order), shape (m,) [N, N m].
-
-    Returns:
-        shape (len(closures), 6): [fx, fy, fz, mx, my, mz] [N, N m].
-    """
-    out = np.zeros((len(closures), 6))
-    k = 0
-    for n, (cl, fa, fb) in enumerate(zip(closures, frames_a, frames_b, strict=True)):
-        out[n, :3] = lam[k:k + 3]
-        for r, (u, w) in enumerate(_angular(cl, fa, fb)):
-            out[n, 3:] += lam[k + 3 + r] * _cross(w, u)
-        k += cl.n_rows
-    return out
 
 
 def _cross_t(a, b):
@@ -191,12 +99,13 @@ def _cross_t(a, b):
 
 
 class ClosureSet:
-    """Array form of `residual`, `jacobian` and `drift` for a fixed list of closures.
+    """Closure residuals, Jacobian and drift for a fixed list of closures.
 
-    The same rows as the per-frame functions with few numpy calls on the stacked frame data
-    (the engines' per-sample hot path: numpy costs ~1 us per call on 3-vectors, so the angular
-    rows' 3-vector algebra is done on Python floats). Shapes: k closures, frame arrays
-    ``pos (k, 3)``, ``rot (k, 3, 3)``, ``jac (k, 6, nv)``, ``drift (k, 6)`` for C_A and C_B.
+    The rows of the module table on the stacked frame data, with few numpy calls (the engines'
+    per-sample hot path: numpy costs ~1 us per call on 3-vectors, so the angular rows' 3-vector
+    algebra is done on Python floats; tests/reference/closure_rows.py has the same rows frame by
+    frame). Shapes: k closures, frame arrays ``pos (k, 3)``, ``rot (k, 3, 3)``,
+    ``jac (k, 6, nv)``, ``drift (k, 6)`` for C_A and C_B.
     """
 
     def __init__(self, closures):
@@ -321,7 +230,7 @@ class ClosureSet:
                 for n, i, j in self.pairs]
 
     def residual_jacobian(self, pos_a, rot_a, jac_a, pos_b, rot_b, jac_b):
-        """(c (m,), J_c (m, nv)), as `residual` and `jacobian` (via `stacked_rows`)."""
+        """(c (m,), J_c (m, nv)), the rows of the module table (via `stacked_rows`)."""
         return self.stacked_rows(np.concatenate([pos_a, pos_b]), np.concatenate([rot_a, rot_b]),
                                  np.concatenate([jac_a, jac_b]))
 
@@ -376,7 +285,7 @@ class ClosureSet:
 
 
 def closure_wrench_batch(closures, rot_a, rot_b, lam):
-    """`closure_wrench` over a batch of samples.
+    """Wrench each closure's body A exerts on body B, over a batch of samples.
 
     Args:
         closures: The closures (k of them).
@@ -428,167 +337,3 @@ def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter
     return result
 
 
-def complete_rates(jac, active, passive, rate_active, bias=None):
-    """Tree rates x with x[active] given and J_c x + bias = 0 for the passive part.
-
-    Velocity: ``complete_rates(J_c, a, p, qd_a)``; acceleration:
-    ``complete_rates(J_c, a, p, qdd_a, bias=drift)``. Works on one sample or on a batch (a
-    leading sample axis on `jac`, `rate_active` and `bias`): square passive blocks by LU, the
-    original Tripteron's tall, consistent, full-column-rank blocks by the normal equations
-    (cond ~20).
-
-    Args:
-        jac: J_c, shape ([N,] m, nv).
-        active, passive: Index arrays partitioning range(nv).
-        rate_active: shape ([N,] len(active)).
-        bias: shape ([N,] m) or None (zero).
-
-    Returns:
-        shape ([N,] nv).
-    """
-    rate_active = np.asarray(rate_active, dtype=float)
-    if jac.ndim == 2:
-        x = np.zeros(jac.shape[1])
-        x[active] = rate_active
-        rhs = jac[:, active] @ rate_active
-        if bias is not None:
-            rhs = rhs + bias
-        x[passive] = _solve(jac[:, passive], -rhs)
-        return x
-    jp = jac[:, :, passive]
-    rhs = np.einsum("nmv,nv->nm", jac[:, :, active], rate_active)
-    if bias is not None:
-        rhs = rhs + bias
-    if jp.shape[1] != jp.shape[2]:
-        rhs, jp = np.einsum("nmp,nm->np", jp, rhs), np.einsum("nmp,nmq->npq", jp, jp)
-    x = np.zeros((jac.shape[0], jac.shape[2]))
-    x[:, active] = rate_active
-    x[:, passive] = -np.linalg.solve(jp, rhs[..., None])[..., 0]
-    return x
-
-
-@dataclass
-class ActuationReport:
-    """Least-squares report of A x = b, A = [S  J_c^T], b = M qdd + h (per sample if batched).
-
-    Attributes:
-        rank: Numerical rank (singular values above ``rank_rtol * s_max``), int or (N,).
-        cond: s_max / s_min over the retained singular values, float or (N,).
-        residual: |A x - b| [N or N m], float or (N,).
-        singular_values: shape ([N,] min(nv, n_x)).
-        nullspace: Orthonormal basis of the null space of A, shape ([N,] n_x, n_x - rank)
-            (the over-constrained Tripteron: 3 self-stress directions).
-    """
-
-    rank: object
-    cond: object
-    residual: object
-    singular_values: np.ndarray
-    nullspace: np.ndarray
-
-
-def svd_rank(matrix, rank_rtol=1e-10):
-    """Numerical rank of a matrix.
-
-    Returns:
-        (rank, cond, u, s, vt): rank = number of singular values above ``rank_rtol * s_max``,
-        cond = s_max / s_min over those, and the full SVD ``matrix = u @ diag(s) @ vt``.
-    """
-    u, s, vt = np.linalg.svd(matrix)
-    rank = int(np.sum(s > rank_rtol * s[0])) if s.size and s[0] > 0 else 0
-    cond = float(s[0] / s[rank - 1]) if rank else np.inf
-    return rank, cond, u, s, vt
-
-
-def solve_actuation(selection, jac, tau_tree, rank_rtol=1e-10):
-    """Minimum-norm least-squares solve of S tau + J_c^T lambda = M qdd + h.
-
-    Works on one sample or on a batch (a leading sample axis on `jac` and `tau_tree`).
-
-    Args:
-        selection: S, shape (nv, n_act): column j maps actuator j into the tree coordinates.
-        jac: J_c, shape ([N,] m, nv).
-        tau_tree: M qdd + h from the tree's inverse dynamics (`rnea`), shape ([N,] nv).
-        rank_rtol: Relative singular-value threshold of the rank [-].
-
-    Returns:
-        (tau ([N,] n_act), lam ([N,] m), ActuationReport). A square full-rank A is solved by
-        LU; otherwise (the over-constrained Tripteron) the minimum-norm solution comes from
-        the SVD and `nullspace` spans the rest (its dimension must not change along a batch).
-
-    Raises:
-        ClosureError: the null-space dimension changes within the batch.
-    """
-    batch = jac.ndim == 3
-    jac = jac if batch else jac[None]
-    b = (tau_tree if batch else tau_tree[None])[..., None]
-    n, nv, n_act = jac.shape[0], jac.shape[2], selection.shape[1]
-    a = np.concatenate([np.broadcast_to(selection, (n, nv, n_act)), jac.transpose(0, 2, 1)], 2)
-    n_x = a.shape[2]
-
-    def rank_cond(s):
-        rank = np.sum(s > rank_rtol * s[:, :1], axis=1)
-        return rank, s[:, 0] / s[np.arange(n), np.maximum(rank, 1) - 1]
-
-    full = False
-    if nv == n_x:  # square: singular values only, LU if full rank
-        s = np.linalg.svd(a, compute_uv=False)
-        rank, cond = rank_cond(s)
-        full = bool(np.all(rank == n_x))
-    if full:
-        x = np.linalg.solve(a, b)[..., 0]
-        null = np.zeros((n, n_x, 0))
-    else:  # the one minimum-norm step (one full SVD: rank, solution, null space)
-        try:
-            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol)
-        except core.ClosedLoopError as exc:
-            raise ClosureError(f"rank of [S J_c^T]: {exc}") from None
-        s, x, null = sol.s, sol.x, sol.null.copy()
-        rank, cond = rank_cond(s)
-    residual = np.linalg.norm((a @ x[..., None] - b)[..., 0], axis=1)
-    if batch:
-        report = ActuationReport(rank, cond, residual, s, null)
-        return x[:, :n_act], x[:, n_act:], report
-    report = ActuationReport(int(rank[0]), float(cond[0]), float(residual[0]), s[0], null[0])
-    return x[0, :n_act], x[0, n_act:], report
-
-
-def shift_moment(force, moment, from_point, to_point):
-    """Moment about `to_point` of a wrench (force, moment about `from_point`), shape (..., 3).
-
-    m_to = m_from + (from_point - to_point) x force.
-    """
-    return moment + np.cross(np.asarray(from_point) - np.asarray(to_point), force)
-
-
-def to_world(rot, force_local, moment_local):
-    """Spatial force given in a frame's axes (about its origin) in world axes, same origin.
-
-    Args:
-        rot: Frame axes in world, shape (..., 3, 3).
-        force_local, moment_local: shape (..., 3).
-
-    Returns:
-        shape (..., 6): [R f; R m].
-    """
-    return np.concatenate([np.einsum("...ij,...j->...i", rot, force_local),
-                           np.einsum("...ij,...j->...i", rot, moment_local)], axis=-1)
-
-
-def min_norm_moments(moments, basis):
-    """Moments minimising sum_j |m_j|^2 over the self-stress directions.
-
-    Args:
-        moments: Moments of one particular solution, shape (n_joints, 3) [N m].
-        basis: Change of the moments per unit of each null-space direction,
-            shape (n_null, n_joints, 3).
-
-    Returns:
-        (z (n_null,), moments (n_joints, 3)): m = moments + sum_k z_k basis_k with minimal
-        Frobenius norm.
-    """
-    if basis.shape[0] == 0:
-        return np.zeros(0), moments
-    d = basis.reshape(basis.shape[0], -1).T
-    z = np.linalg.lstsq(d, -moments.reshape(-1), rcond=None)[0]
-    return z, moments + np.tensordot(z, basis, axes=1)

@@ -11,9 +11,9 @@ qy, qz); qvel: free joint (world linear velocity, body angular velocity)):
    four samples (one Newton step per sample). Sample 0 starts from
    `modelgen.tripteron_assembly` (the yaml's elbow branch) or the 3-RPS home keyframe.
 2. Rates: J_c qd = 0 and J_c qdd + Jdot_c qd = 0 with the actuated rates given
-   (`closed_loop.complete_rates`); Jdot_c qd from `mj_jacDot` at the equality sites (`_drift`).
+   (`actuation.complete_rates`); Jdot_c qd from `mj_jacDot` at the equality sites (`_drift`).
 3. Tree inverse dynamics M qdd + h from `mj_fullM` and `qfrc_bias` (gravity included), then
-   least squares [S J_c^T][tau; lambda] = M qdd + h (`closed_loop.solve_actuation`: rank and
+   least squares [S J_c^T][tau; lambda] = M qdd + h (`actuation.solve_actuation`: rank and
    condition). Plain `mj_inverse` is not usable: MuJoCo's inverse of its soft constraint
    model derives each equality force from the constraint-space acceleration mismatch, which is
    zero for a consistent closed-loop motion, so the loop forces come out ~1e-7 N and the
@@ -49,8 +49,8 @@ import numpy as np
 
 from tripteron_rps import workspace
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import actuation, modelgen
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import modelgen
 from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.engines.mujoco_engine import passes
 from tripteron_rps.errors import WorkspaceError
@@ -222,10 +222,10 @@ class Engine:
             (qd (nv,), qdd (nv,), M qdd + h (nv,) [N, N m]).
         """
         m, d = self.m, self.d
-        qd = cl.complete_rates(jac, self.act, self.passive, qd_act)
+        qd = actuation.complete_rates(jac, self.act, self.passive, qd_act)
         d.qvel[:] = qd
         mujoco.mj_fwdVelocity(m, d)
-        qdd = cl.complete_rates(jac, self.act, self.passive, qdd_act, bias=self._drift(qd))
+        qdd = actuation.complete_rates(jac, self.act, self.passive, qdd_act, bias=self._drift(qd))
         mass = self._mass
         mujoco.mj_fullM(m, d, mass)
         return qd, qdd, mass @ qdd + d.qfrc_bias
@@ -262,7 +262,7 @@ class Engine:
         n = cfrc.shape[0]
         out = np.zeros((n, len(self.built.wrenches), 6))
         out[:, self.tree, :3] = cfrc[..., 3:]
-        out[:, self.tree, 3:] = cl.shift_moment(cfrc[..., 3:], cfrc[..., :3], com,
+        out[:, self.tree, 3:] = actuation.shift_moment(cfrc[..., 3:], cfrc[..., :3], com,
                                                 centre[:, self.tree])
         for i, rows in zip(self.cut, self.cut_rows, strict=True):
             out[:, i, :3] = lam[:, rows]  # connect: the force of A on B at the ball, no moment
@@ -366,7 +366,7 @@ class Engine:
         a, ad, add = self.inputs(traj)
         q, jac, residual, iterations = passes.closure_pass(self, traj, a)
         return {"q": q, "jac": jac, "residual": residual, "iterations": iterations,
-                "qd": cl.complete_rates(jac, self.act, self.passive, ad),
+                "qd": actuation.complete_rates(jac, self.act, self.passive, ad),
                 "inputs": (a, ad, add)}
 
     def kinematics(self, traj, gravity):
@@ -382,7 +382,7 @@ class Engine:
         """
         out = self.closed_states(traj, gravity)
         mass, bias, drift = passes.rate_pass(self, out["q"], out["qd"])
-        qdd = out["qdd"] = cl.complete_rates(out["jac"], self.act, self.passive,
+        qdd = out["qdd"] = actuation.complete_rates(out["jac"], self.act, self.passive,
                                              out.pop("inputs")[2], bias=drift)
         out["tau_tree"] = np.einsum("nij,nj->ni", mass, qdd) + bias
         return out
@@ -396,7 +396,7 @@ class Engine:
         """
         kin = self.kinematics(traj, gravity)
         n = traj.t.size
-        tau, lam, report = cl.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
+        tau, lam, report = actuation.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
                "rank": report.rank, "cond": report.cond, "lsq": report.residual,
                "q": kin["q"], "qd": kin["qd"], "qdd": kin["qdd"]}

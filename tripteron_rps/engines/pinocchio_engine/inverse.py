@@ -12,7 +12,7 @@ The mechanism is the tree of the generated URDF plus the loop closures of `model
    frames' classical accelerations after `forwardKinematics(q, qd, 0)`
    (`pinocchio_kinematics.rates`).
 3. M qdd + h = `rnea(q, qd, qdd)`; [S  J_c^T] [tau; lambda] = M qdd + h by least squares
-   (`closed_loop.solve_actuation`, batched over the samples: rank, condition number, null space).
+   (`actuation.solve_actuation`, batched over the samples: rank, condition number, null space).
 4. Joint wrenches: `rnea(q, qd, qdd, fext)` with the multipliers as external forces on both
    bodies of each closure; ``data.f[j]`` is the wrench of the parent on the child of tree joint
    j about the joint frame origin (the joint centre), rotated to world axes; a closure's wrench
@@ -49,6 +49,7 @@ import pinocchio as pin
 
 from tripteron_rps import progress, workspace
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import actuation
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines.pinocchio_engine import build as pinocchio_state
 from tripteron_rps.engines.pinocchio_engine import kinematics
@@ -198,7 +199,7 @@ def solve_detailed(params, traj, variant="modified"):
     tic = time.perf_counter()
     kin = kinematics.rates(engine, kinematics.positions(engine, params, traj, variant, s), sd,
                            sdd)
-    tau, lam, rep = cl.solve_actuation(engine.selection, kin["jac"], kin["tau_tree"])
+    tau, lam, rep = actuation.solve_actuation(engine.selection, kin["jac"], kin["tau_tree"])
     tau_check, tree, closure = _wrenches(engine, kin, lam)
     n = len(traj)
     null_force = np.zeros(n)

@@ -25,7 +25,7 @@ first sample). Then, for speed, without per-sample model work
 
 `pinocchio.solve_detailed` has refused unreachable or singular samples before (the models'
 shared decision, `tripteron_rps.workspace.check`). Step 2 (`rates`): qd from
-J_c qd = 0, qdd from J_c qdd = -J_c' qd (`closed_loop.complete_rates`, batched), the drift
+J_c qd = 0, qdd from J_c qdd = -J_c' qd (`actuation.complete_rates`, batched), the drift
 J_c' qd from each closure frame's classical acceleration at qdd = 0 (`_frame_drift`, from
 ``data.v``, ``data.a`` after `forwardKinematics(q, qd, 0)`), and M qdd + h = `rnea`.
 """
@@ -36,8 +36,8 @@ import numpy as np
 import pinocchio as pin
 
 from tripteron_rps import progress
+from tripteron_rps.engines import actuation, modelgen
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
 
 NEWTON_TOL = 1e-14  # [m, -] closure residual at convergence (the engines' bound: <= 1e-12)
@@ -408,14 +408,14 @@ def _frame_drift(eng, kin, vel, acc):
 def rates(eng, kin, sd, sdd):
     """Step 2 and M qdd + h: qd, then the drift J_c' qd, qdd, then rnea.
 
-    qd and qdd are batched (`closed_loop.complete_rates`); the drift takes one loop of
+    qd and qdd are batched (`actuation.complete_rates`); the drift takes one loop of
     forward kinematics and batched frame algebra (`_frame_drift`); rnea runs per sample.
     """
     model, data, k, zeros = eng.model, eng.data, eng.k, eng.zeros
     act, pas = eng.sys.actuated, eng.sys.passive
     q = kin["q"]
     n, n_j = q.shape[0], len(eng.frame_joints)
-    v = cl.complete_rates(kin["jac"], act, pas, sd)
+    v = actuation.complete_rates(kin["jac"], act, pas, sd)
     vel, acc = np.zeros((n, n_j, 6)), np.zeros((n, n_j, 6))
     v_views, a_views = eng.v_views, eng.a_views
     for i in progress.iterate(range(n), "pinocchio: drift"):
@@ -425,7 +425,7 @@ def rates(eng, kin, sd, sdd):
     rot = kin["frame_rot"]
     drift = eng.closure_set.drift_batch(rot[:, :k], frame_drift[:, :k], omega[:, :k],
                                         rot[:, k:], frame_drift[:, k:], omega[:, k:])
-    a = cl.complete_rates(kin["jac"], act, pas, sdd, bias=drift)
+    a = actuation.complete_rates(kin["jac"], act, pas, sdd, bias=drift)
     tau_tree = np.zeros((n, eng.nv))
     for i in progress.iterate(range(n), "pinocchio: rnea"):
         tau_tree[i] = pin.rnea(model, data, q[i], v[i], a[i])
