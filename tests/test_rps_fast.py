@@ -1,7 +1,7 @@
 """The fast form of the 3-RPS model against the reference forms it replaces.
 
 Closed-form solves with the closure Jacobian against LAPACK; the component-first helpers
-(`tripteron_rps.soa`) against `tripteron_rps.spatial` and scipy; the leg-batched twists of
+(`tripteron_rps.geometry.soa`) against `geometry.spatial` and scipy; the leg-batched twists of
 `rps_dynamics` against the subsystem-by-subsystem DeNOC recursion with the matrices N
 (`rps_ref.subsystems`); and eq. (32) itself, assembled here the literal way (9 x 9, N^T of every
 unknown's unit wrench, M of eq. 9 as a 6 x 6 matrix), satisfied by the model's actuator forces
@@ -26,7 +26,7 @@ from test_rps import PARAMS, TOL_WRENCH, random_trajectory
 import tripteron_rps as tr
 from tripteron_rps import rps
 from tripteron_rps.geometry import soa
-from tripteron_rps.geometry.spatial import quat_mul, quat_to_rot, rot_to_quat
+from tripteron_rps.geometry.spatial import quat_to_rot, rot_to_quat
 from tripteron_rps.rps import closure as rps_closure
 from tripteron_rps.rps import dynamics as rps_dynamics
 from tripteron_rps.rps import kinematics as rk
@@ -83,7 +83,9 @@ def test_component_first_helpers():
     np.testing.assert_allclose(soa.rot_to_quat(Rc).T, rot_to_quat(R), atol=TOL_EXACT, rtol=0)
     assert (np.trace(R, axis1=1, axis2=2) < 0).any()  # both branches of soa.rot_to_quat
     e2 = Rotation.random(300, random_state=5).as_quat()[:, [3, 0, 1, 2]]
-    np.testing.assert_allclose(soa.quat_mul(e.T, e2.T).T, quat_mul(e, e2), atol=TOL_EXACT)
+    product = Rotation.from_quat(e, scalar_first=True) * Rotation.from_quat(e2, scalar_first=True)
+    np.testing.assert_allclose(soa.quat_mul(e.T, e2.T).T, product.as_quat(scalar_first=True),
+                               atol=TOL_EXACT)
     phi = rng.standard_normal((300, 3)) * np.logspace(-12, 0, 300)[:, None]
     ref = Rotation.from_rotvec(phi).as_quat()[:, [3, 0, 1, 2]]
     np.testing.assert_allclose(soa.rotvec_quat(phi.T).T, ref, atol=TOL_EXACT, rtol=0)

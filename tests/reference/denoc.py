@@ -21,9 +21,18 @@ from __future__ import annotations
 
 import numpy as np
 
-from tripteron_rps.geometry.spatial import skew
-
 E_MATRIX = np.diag([1.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # E_i of eq. (9), shape (6, 6)
+
+
+def skew(v):
+    """Cross-product matrices: ``skew(v) @ w == cross(v, w)``; shape (..., 3, 3)."""
+    v = np.asarray(v, dtype=float)
+    out = np.zeros(v.shape[:-1] + (3, 3))
+    out[..., 0, 1], out[..., 0, 2] = -v[..., 2], v[..., 1]
+    out[..., 1, 0], out[..., 1, 2] = v[..., 2], -v[..., 0]
+    out[..., 2, 0], out[..., 2, 1] = -v[..., 1], v[..., 0]
+    return out
+
 
 
 def cross3(a, b):

@@ -15,9 +15,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tripteron_rps.geometry.spatial import quat_to_rot, skew
+from tripteron_rps.geometry.spatial import quat_to_rot
 
 from . import denoc
+from .denoc import skew
 
 JOINT_DOF = {"revolute": 1, "prismatic": 1, "spherical": 3}
 

@@ -1,7 +1,7 @@
 """Component-first batched 3-D helpers: the fast layout of the 3-RPS model.
 
 The public functions of the package use a leading sample axis ((N, 3) vectors, as in
-`tripteron_rps.spatial`). The 3-RPS model computes internally with the sample axis *last* and
+`geometry.spatial`). The 3-RPS model computes internally with the sample axis *last* and
 the components *first*, so that every component is a contiguous row and a cross product is six
 contiguous multiplications:
 
