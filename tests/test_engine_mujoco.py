@@ -28,9 +28,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from reference import mujoco_sample as ms
 
 from tripteron_rps.columns import COLUMNS, column_groups
 from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import forward as mf
 from tripteron_rps.engines.mujoco_engine import inverse as mj
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.params import load_params
@@ -189,14 +191,13 @@ def _sample0(p, variant, traj):
     """Engine state at sample 0 with the multipliers written: (engine, tau, lam, report)."""
     from tripteron_rps.engines import actuation
 
-    e = mj.engine(p, variant)
-    e.m.opt.gravity[:] = [0.0, 0.0, -traj.effective_gravity(p)]
+    e = mj.engine_for(p, traj, variant)
     a, ad, add = e.inputs(traj)
     res = e.start(traj, a[0])
-    qd, qdd, tau_tree = e.rates(res.jac, ad[0], add[0])
+    qd, qdd, tau_tree = ms.rates(e, res.jac, ad[0], add[0])
     tau, lam, report = actuation.solve_actuation(e.selection, res.jac, tau_tree)
-    e.load_state(res.q, qd, qdd)
-    e.raw_wrenches(lam)
+    ms.load_state(e, res.q, qd, qdd)
+    ms.raw_wrenches(e, lam)
     return e, tau, lam, report, res
 
 
@@ -220,8 +221,8 @@ def test_efc_force_and_cfrc_int_bookkeeping(params, path, variant):
     # the batched rate completion of `solve` equals closed_loop.complete_rates per sample
     one = Trajectory.from_arrays(traj.mechanism, traj.t[:1], traj.q[:1], traj.qd[:1],
                                  traj.qdd[:1], gravity=traj.gravity)
-    kin = e.kinematics(one, one.effective_gravity(params[traj.mechanism]))
-    single = e.rates(res.jac, *(x[0] for x in e.inputs(traj)[1:]))
+    kin = e.kinematics(one)
+    single = ms.rates(e, res.jac, *(x[0] for x in e.inputs(traj)[1:]))
     for batched, per_sample in zip((kin["qd"][0], kin["qdd"][0], kin["tau_tree"][0]), single,
                                    strict=True):
         np.testing.assert_allclose(batched, per_sample, atol=1e-12, err_msg=path)
@@ -354,13 +355,13 @@ def test_tripteron_original_variant(params, solved, path):
     null = report.nullspace[e.act.size:]
     assert null.shape[1] == 3 and np.abs(report.nullspace[:e.act.size]).max() < 1e-12
     # moments of the table at sample 0 are orthogonal to each self-stress moment change
-    e.load_state(res.q, *e.rates(res.jac, *(x[0] for x in e.inputs(traj)[1:]))[:2])
-    base_c, com = e.raw_wrenches(lam)
+    ms.load_state(e, res.q, *ms.rates(e, res.jac, *(x[0] for x in e.inputs(traj)[1:]))[:2])
+    base_c, com = ms.raw_wrenches(e, lam)
     centre = e.d.site_xpos[e.centre][None]
     base = e.assemble(base_c[None].copy(), com[None].copy(), centre, lam[None])[0]
     moments = table_o[0, 7:].reshape(9, 6)[:, 3:]
     for k in range(3):
-        cfrc, com = e.raw_wrenches(lam + null[:, k])
+        cfrc, com = ms.raw_wrenches(e, lam + null[:, k])
         delta = e.assemble(cfrc[None].copy(), com[None].copy(), centre,
                            (lam + null[:, k])[None])[0] - base
         assert np.abs(delta[:, :3]).max() < FORCE_ROUNDOFF  # self-stress: no joint force
@@ -442,9 +443,9 @@ def test_forward_accelerations(params, make):
     traj = make(np.linspace(0.0, 1.0, 41))
     p = params[traj.mechanism]
     act, expected = _act(p, traj), _actuated_qdd(p, traj)
-    exact = mj.forward_accelerations(p, traj, act, method="kkt")
+    exact = mf.forward_accelerations(p, traj, act, method="kkt")
     np.testing.assert_allclose(exact, expected, atol=1e-8)
-    soft = mj.forward_accelerations(p, traj, act) - expected
+    soft = mf.forward_accelerations(p, traj, act) - expected
     assert np.sqrt(np.mean(soft**2)) <= 0.1 and np.abs(soft).max() <= 0.5
 
 
@@ -461,7 +462,7 @@ def test_simulate_short_horizon(params):
     fine = _eq71(np.arange(601) * h / 2)
     act = _act(p, fine)
     for method, bound in (("kkt", 1e-9), ("mujoco", 1e-6)):
-        pos = mj.simulate(p, fine, act, method=method)
+        pos = mf.simulate(p, fine, act, method=method)
         assert pos.shape == (301, 3)
         drift = np.linalg.norm(pos - fine.q[::2], axis=1).max()
         assert drift <= bound, (method, drift)
@@ -498,7 +499,7 @@ def test_plain_mj_inverse_is_not_the_closed_loop_inverse(params, solved):
     traj, table, _ = solved["tripteron_paper_eq71", "modified"]
     e = mj.engine(params["tripteron"])
     kin = e.kinematics(Trajectory.from_arrays("tripteron", traj.t[500:501], traj.q[500:501],
-                                              traj.qd[500:501], traj.qdd[500:501]), 9.81)
+                                              traj.qd[500:501], traj.qdd[500:501]))
     d = mujoco.MjData(e.m)
     d.qpos[:], d.qvel[:], d.qacc[:] = kin["q"][0], kin["qd"][0], kin["qdd"][0]
     mujoco.mj_inverse(e.m, d)

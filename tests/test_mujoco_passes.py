@@ -1,13 +1,13 @@
-"""The MuJoCo engine's fast per-sample passes (`mujoco_passes`) and `mj_step` simulation.
+"""The MuJoCo engine's fast per-sample passes (`mujoco_engine.passes`) and `mj_step` simulation.
 
-The passes are a speed rewrite of the per-sample engine calls (`Engine.close`, `rates`,
-`load_state`, `raw_wrenches`, which use the full `mj_fwdPosition` / `mj_fwdVelocity`): what
-is checked is that they compute the same numbers.
+The passes are a speed rewrite of the per-sample engine calls (`Engine.close`, and
+`reference.mujoco_sample`'s `rates`, `load_state`, `raw_wrenches`, which use the full
+`mj_fwdPosition` / `mj_fwdVelocity`): what is checked is that they compute the same numbers.
 
 * Newton: `passes.Newton` takes the same iterates as `closed_loop.newton_passive` on
   `Engine.evaluate` (same start, tolerance): the same q to round-off (`Q_ROUNDOFF`, 1e-14 rad
   or m; two LAPACK builds may round the step differently) and the same iteration count.
-* Batched rates and tree inverse dynamics equal the per-sample `Engine.rates` (1e-12 in m/s,
+* Batched rates and tree inverse dynamics equal the per-sample reference `rates` (1e-12 in m/s,
   m/s^2 and N, N m: round-off of O(10) quantities), and `wrench_pass`'s `cfrc_int` equals
   `raw_wrenches` after the full `load_state` (`FORCE_ROUNDOFF`, 1e-10 N, N m).
 * `simulate(method="mujoco")` by `mj_step` with the control callback is the RK4 of
@@ -26,6 +26,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 import pytest
+from reference import mujoco_sample as ms
 
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import actuation
@@ -89,11 +90,11 @@ def test_newton_takes_the_newton_passive_iterates(mech, variant):
 
 @pytest.mark.parametrize("mech,variant", VARIANTS)
 def test_passes_equal_the_per_sample_engine_calls(mech, variant):
-    """kinematics and wrench_pass vs Engine.rates / load_state / raw_wrenches per sample."""
+    """kinematics and wrench_pass vs the reference rates / load_state / raw_wrenches per sample."""
     p = load_params(mech)
     e = mj.engine(p, variant)
     traj = _trajectory(mech, np.linspace(0.0, 0.3, 31))
-    kin = e.kinematics(traj, p.gravity)
+    kin = e.kinematics(traj)
     assert kin["residual"].max() <= mj.TOL_CLOSE_FALLBACK
     tau, lam, report = actuation.solve_actuation(e.selection, kin["jac"], kin["tau_tree"])
     null = report.nullspace[:, e.act.size:]
@@ -104,11 +105,11 @@ def test_passes_equal_the_per_sample_engine_calls(mech, variant):
         res, jac = e.evaluate(kin["q"][i])
         np.testing.assert_array_equal(jac, kin["jac"][i])
         for batched, single in zip((kin["qd"][i], kin["qdd"][i], kin["tau_tree"][i]),
-                                   e.rates(jac, ad[i], add[i]), strict=True):
+                                   ms.rates(e, jac, ad[i], add[i]), strict=True):
             np.testing.assert_allclose(batched, single, rtol=0, atol=RATE_ROUNDOFF)
-        e.load_state(kin["q"][i], kin["qd"][i], kin["qdd"][i])
+        ms.load_state(e, kin["q"][i], kin["qd"][i], kin["qdd"][i])
         for j in range(null.shape[2] + 1):
-            ref, ref_com = e.raw_wrenches(lam[i] + (null[i, :, j - 1] if j else 0.0))
+            ref, ref_com = ms.raw_wrenches(e, lam[i] + (null[i, :, j - 1] if j else 0.0))
             np.testing.assert_allclose(cfrc[j, i], ref, rtol=0, atol=FORCE_ROUNDOFF)
             np.testing.assert_array_equal(com[i], ref_com)
 
@@ -132,7 +133,7 @@ def _python_rk4(p, fine, act):
     e = mj.engine(p)
     t = fine.t
     kin = e.closed_states(Trajectory.from_arrays(fine.mechanism, t[:1], fine.q[:1],
-                                                 fine.qd[:1], fine.qdd[:1]), p.gravity)
+                                                 fine.qd[:1], fine.qdd[:1]))
     m, d = e.m, mujoco.MjData(e.m)
     q, v = kin["q"][0].copy(), kin["qd"][0].copy()
     out = []

@@ -30,7 +30,7 @@ from scipy.spatial.transform import Rotation
 
 from tripteron_rps import load_params, load_trajectory, solve_array, workspace
 from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
-from tripteron_rps.engines.mujoco_engine import inverse as mj
+from tripteron_rps.engines.mujoco_engine import log as mujoco_log
 from tripteron_rps.engines.pinocchio_engine import inverse as pe
 from tripteron_rps.errors import TripteronRpsError, WorkspaceError
 from tripteron_rps.params import MODELS_DIR
@@ -251,7 +251,7 @@ def test_mujoco_warnings_are_routed_and_no_log_file(tmp_path, monkeypatch, capfd
     The RK4 replay under 9e9 N forces diverges (qacc above 1e10): MuJoCo's QACC warning.
     """
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(mj, "_WARNED", set())
+    monkeypatch.setattr(mujoco_log, "_WARNED", set())
     traj = _stretched(TRIPTERON, 0.1, n=5)
     with pytest.raises(TripteronRpsError, match="actuator force not finite or above") as exc:
         mujoco_forward.forward_accelerations(TRIPTERON, traj, np.full((5, 3), 1e12))

@@ -229,7 +229,7 @@ def solve(params, traj):
         WorkspaceError: a leg outside (L_upper, L_lower + L_upper], no assembly, a singular
             pose, or joint 7's e0 below `E0_MIN` (first bad sample's time and leg).
     """
-    gravity = params.gravity if traj.gravity is None else traj.gravity
+    gravity = traj.effective_gravity(params)
     kin = _kinematics(params, traj.t, traj.q, traj.qd, traj.qdd, lean=True)
     n = traj.t.size
     table = np.empty((len(RPS_COLUMNS), n))  # one row per column, filled block by block
@@ -257,7 +257,7 @@ def energy_rate(params, traj):
     ``sum_k act_k d_k' = d/dt (T + V)`` holds for exact actuator forces (the harness's
     ``energy`` rows; `tests/test_rps.py` checks it independently).
     """
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    gravity = float(traj.effective_gravity(params))
     kin = kinematics(params, traj.t, traj.q, traj.qd, traj.qdd)
     lo, up, u = params.lower, params.upper, params.revolute_axes
     x, xd, xdd = kin["x"], kin["x_dot"], kin["x_ddot"]

@@ -125,7 +125,7 @@ def solve(params, traj):
     """
     if traj.mechanism != "tripteron":
         raise InputError(f"expected a tripteron trajectory, got {traj.mechanism!r}")
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    gravity = float(traj.effective_gravity(params))
     t = np.asarray(traj.t, dtype=float)
     q, qd, qdd = (np.asarray(x, dtype=float) for x in (traj.q, traj.qd, traj.qdd))
     n_samples = t.shape[0]
@@ -156,7 +156,7 @@ def energy_rate(params, traj):
     sum_i act_i p_i' = d/dt (T + V) holds for exact actuator forces (the energy check; the
     harness's ``energy`` rows).
     """
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    gravity = float(traj.effective_gravity(params))
     k = kinematics(params, traj.q, traj.qd, traj.qdd)
     up, lo = params.upper, params.lower
     e_z = np.array([limb.axis[2] for limb in params.limbs])[:, None]

@@ -11,3 +11,5 @@ For the two papers' mechanisms:
 For any section-9 mechanism folder: `generic_build` (the tree with closure sites),
 `generic` (the engine, registered by `engines.registry`) and `generic_forward`.
 """
+
+from . import log  # noqa: F401  (installs MuJoCo's one-line warnings before any model is built)

@@ -19,11 +19,14 @@ leg axis on the slider / upper leg, the `act_*` convention of docs/columns.md).
 
 from __future__ import annotations
 
+import copy
+
 import mujoco
 import numpy as np
 
 from tripteron_rps.engines import rk4
 from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import inverse
 from tripteron_rps.errors import TripteronRpsError
 
 #: Largest RK4 sub-step of `simulate` [s]. The equality time constant is max(2 ms, twice the
@@ -34,14 +37,15 @@ SUBSTEP = 1e-4
 BAUMGARTE = 50.0
 
 
-def _engine(params, variant="modified"):
-    from tripteron_rps.engines.mujoco_engine import inverse as mj
+def _own_model(e):
+    """A copy of engine `e`'s model for forward dynamics, equality reference `mjcf.SOLREF`.
 
-    return mj.engine(params, variant)
-
-
-def _gravity(params, traj):
-    return params.gravity if traj.gravity is None else traj.gravity
+    The engine (and its model) is cached and shared with the inverse dynamics: the options
+    forward dynamics sets (solref, timestep, integrator) go into this copy only.
+    """
+    m = copy.copy(e.m)
+    m.eq_solref[:] = mjcf.SOLREF
+    return m
 
 
 def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
@@ -68,11 +72,10 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
             velocity or acceleration (its ``mjWARN_BAD*`` warnings) at a sample (the first one
             named).
     """
-    e = _engine(params, variant)
-    kin = e.closed_states(traj, _gravity(params, traj))
-    m = e.m
+    e = inverse.engine_for(params, traj, variant)
+    kin = e.closed_states(traj)
+    m = _own_model(e)
     d = mujoco.MjData(m)
-    m.eq_solref[:] = mjcf.SOLREF
     act = np.asarray(act, dtype=float).reshape(traj.t.size, 3)
     out = np.zeros((traj.t.size, 3))
     if method == "kkt":
@@ -117,7 +120,7 @@ def kkt_acceleration(e, q, v, ctrl, stabilise=0.0):
     (`Engine._drift`) and Baumgarte rate a = `stabilise` [1/s].
 
     Args:
-        e: `mujoco.Engine` (its data is overwritten).
+        e: `mujoco_engine.inverse.Engine` (its data is overwritten).
         q, v: qpos (nq,), qvel (nv,); ctrl: actuator forces (3,) [N].
 
     Returns:
@@ -196,14 +199,15 @@ def _stage_forces(act, k, n_sub):
     return u0 + s * c1 + s * s * c2
 
 
-def _simulate_mj_step(e, d, t, act, n_out, out, restart, substep=SUBSTEP):
+def _simulate_mj_step(e, m, d, t, act, n_out, out, restart, substep=SUBSTEP):
     """`simulate`'s ``mujoco`` method: MuJoCo's own RK4 (`mj_step`, mjINT_RK4) per sub-step.
 
     Each stage's actuator force is set by a control callback (`mujoco.set_mjcb_control`,
     called in every stage's forward pass before the actuation stage) from the stage time:
     d.time is reset to 0 before each sub-step, so the stages run at exactly 0, dt/2, dt/2 and
-    dt. The callback is global to the process: it is installed for this loop only. Model
-    options changed here (timestep, integrator, equality solref, autoreset) are restored.
+    dt. The callback is global to the process: it is installed for this loop only. The model
+    `m` is `simulate`'s own copy (`_own_model`): its timestep, integrator, equality solref and
+    autoreset are set here.
 
     On hinges and slides this is `_rk4_step` to round-off (the stage slopes are summed in
     another order). On a free joint (the 3-RPS platform) MuJoCo 4's RK4 composes the stage
@@ -211,8 +215,6 @@ def _simulate_mj_step(e, d, t, act, n_out, out, restart, substep=SUBSTEP):
     the step's start with the stage's body-frame angular velocity, no dexp correction) is
     second order in the rotation (tests/test_mujoco_passes.py, a tumbling free body).
     """
-    m = e.m
-    saved = (m.opt.timestep, m.opt.integrator, m.opt.disableflags, m.eq_solref.copy())
     ctrl = d.ctrl
     current = [None, 1.0]  # this sub-step's stage forces (3, 3), its length dt [s]
 
@@ -241,12 +243,10 @@ def _simulate_mj_step(e, d, t, act, n_out, out, restart, substep=SUBSTEP):
                 restart[k + 1](d)
     finally:
         mujoco.set_mjcb_control(previous)
-        m.opt.timestep, m.opt.integrator, m.opt.disableflags = saved[:3]
-        m.eq_solref[:] = saved[3]
     return out
 
 
-def _exact_states(e, params, fine, coarse):
+def _exact_states(e, fine, coarse):
     """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
 
     The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
@@ -257,7 +257,7 @@ def _exact_states(e, params, fine, coarse):
         (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
     """
     some, where = rk4.continuation_trajectory(fine, coarse)
-    kin = e.closed_states(some, _gravity(params, fine))
+    kin = e.closed_states(some)
     return kin["q"][where].copy(), kin["qd"][where].copy()
 
 
@@ -293,13 +293,13 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
         Simulated positions on the coarse grid (fine.t[::2], up to t_end), shape (N_out, 3):
         the EE reference point r (Tripteron) or the platform centroid (3-RPS) [m].
     """
-    e = _engine(params, variant)
+    e = inverse.engine_for(params, fine, variant)
     t, act, n_out = rk4.half_step_grid(fine.t, act, t_end)
     accel = _accelerator(e, method, BAUMGARTE)  # validates the method
     starts, k0, k1 = rk4.replay_span(n_out, restart_every, windows)
-    exact_q, exact_v = _exact_states(e, params, fine, starts)
+    exact_q, exact_v = _exact_states(e, fine, starts)
     t, act, n_out = t[2 * k0:2 * k1 + 1], act[2 * k0:2 * k1 + 1], k1 - k0 + 1
-    m = e.m
+    m = _own_model(e)
     d = mujoco.MjData(m)
     q, v = exact_q[0].copy(), exact_v[0].copy()
     out = np.zeros((n_out, 3))
@@ -316,7 +316,7 @@ def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",
     restart = {int(k) - k0: reset(j) for j, k in enumerate(starts) if k > k0}
     if method == "mujoco":
         d.qvel[:] = v
-        return _simulate_mj_step(e, d, t, act, n_out, out, restart, substep)
+        return _simulate_mj_step(e, m, d, t, act, n_out, out, restart, substep)
     for k in range(n_out - 1):
         h = t[2 * k + 2] - t[2 * k]
         n_sub = max(1, int(np.ceil(h / substep - 1e-9)))

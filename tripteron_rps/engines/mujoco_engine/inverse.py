@@ -42,7 +42,6 @@ MuJoCo evaluations per sample, the rest Python call overhead and the batched SVD
 from __future__ import annotations
 
 import pickle
-import sys
 
 import mujoco
 import numpy as np
@@ -55,37 +54,6 @@ from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.engines.mujoco_engine import passes
 from tripteron_rps.errors import WorkspaceError
 
-_WARNED = set()  # MuJoCo warning texts already printed by this process
-
-
-def _warning(message):
-    """MuJoCo's warning callback: one ``warning: mujoco: MESSAGE`` line on stderr.
-
-    A text is printed once per process (MuJoCo repeats a warning at every call that meets its
-    condition; its trailing "Time = ..." is dropped for this).
-    """
-    text = " ".join(str(message).split(" Time = ")[0].split())
-    if text not in _WARNED:
-        _WARNED.add(text)
-        sys.stderr.write(f"warning: mujoco: {text}\n")
-
-
-def install_log_handler():
-    """Route MuJoCo's messages away from the raw terminal and the current folder.
-
-    Warnings go to `_warning` (`mujoco.set_mju_user_warning`, which replaces MuJoCo's default
-    processing: its ``WARNING: ...`` console line and its MUJOCO_LOG.TXT in the current
-    folder), and the default log handler writes no file (``MjLogConfig.logto_file``).
-    Installed when this module is imported, so whenever MuJoCo is used through the project;
-    the callbacks are global to the process.
-    """
-    mujoco.set_mju_user_warning(_warning)
-    config = mujoco.MjLogConfig.get()
-    config.logto_file = False
-    config.set()
-
-
-install_log_handler()
 _CONNECT, _WELD = int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)
 #: Newton tolerances on max |closure residual| [m; weld rotation rows 0.5 sin(angle / 2)].
 TOL_CLOSE, TOL_CLOSE_FALLBACK = 4e-15, 1e-12
@@ -214,44 +182,7 @@ class Engine:
             out[:, self._rot_rows] = rows.reshape(acc.shape[0], -1)
         return out
 
-    # -- dynamics --------------------------------------------------------------------------
-    def rates(self, jac, qd_act, qdd_act):
-        """Tree rates and M qdd + h at the closed configuration in `self.d`.
-
-        Returns:
-            (qd (nv,), qdd (nv,), M qdd + h (nv,) [N, N m]).
-        """
-        m, d = self.m, self.d
-        qd = actuation.complete_rates(jac, self.act, self.passive, qd_act)
-        d.qvel[:] = qd
-        mujoco.mj_fwdVelocity(m, d)
-        qdd = actuation.complete_rates(jac, self.act, self.passive, qdd_act, bias=self._drift(qd))
-        mass = self._mass
-        mujoco.mj_fullM(m, d, mass)
-        return qd, qdd, mass @ qdd + d.qfrc_bias
-
-    def load_state(self, q, qd, qdd):
-        """Put a sample's qpos, qvel, qacc into `self.d` with positions and velocities computed."""
-        m, d = self.m, self.d
-        d.qpos[:] = q
-        mujoco.mj_fwdPosition(m, d)
-        d.qvel[:] = qd
-        mujoco.mj_fwdVelocity(m, d)
-        d.qacc[:] = qdd
-
-    def raw_wrenches(self, lam):
-        """`mj_rnePostConstraint` with efc_force = lam on the state in `self.d`.
-
-        Returns:
-            (cfrc_int of the tree-wrench bodies (n_tree, 6) [moment; force], their c-frame
-            origins subtree_com[body_rootid] (n_tree, 3) [m]).
-        """
-        d = self.d
-        d.efc_force[:] = 0.0
-        d.efc_force[:self.n_rows] = lam
-        mujoco.mj_rnePostConstraint(self.m, d)
-        return d.cfrc_int[self.tree_body], d.subtree_com[self.tree_root]
-
+    # -- dynamics ------------------------------------------------------------------------
     def assemble(self, cfrc, com, centre, lam):
         """Joint wrenches [fx, fy, fz, mx, my, mz] about the centres, shape (N, n_joints, 6).
 
@@ -353,7 +284,7 @@ class Engine:
         mujoco.mj_integratePos(m, q, step, 1.0)
         return q
 
-    def closed_states(self, traj, gravity):
+    def closed_states(self, traj):
         """Closed configurations and velocities of every sample (steps 1-2, positions and rates).
 
         Returns:
@@ -361,7 +292,6 @@ class Engine:
             (N, n_rows, nv), ``residual`` (max closure residual), ``iterations`` (Newton steps)
             (N,), and the actuated ``inputs`` (a, a', a'') (each (N, 3)).
         """
-        self.m.opt.gravity[:] = [0.0, 0.0, -gravity]
         self.check_inputs(traj)
         a, ad, add = self.inputs(traj)
         q, jac, residual, iterations = passes.closure_pass(self, traj, a)
@@ -369,7 +299,7 @@ class Engine:
                 "qd": actuation.complete_rates(jac, self.act, self.passive, ad),
                 "inputs": (a, ad, add)}
 
-    def kinematics(self, traj, gravity):
+    def kinematics(self, traj):
         """Closed configurations, rates and M qdd + h of every sample (steps 1-3).
 
         Pass 1 per sample: Newton closure (`predict` start); batched velocity; pass 2 per
@@ -380,21 +310,21 @@ class Engine:
             (N, nv), ``jac`` (N, n_rows, nv), ``residual`` (max closure residual),
             ``iterations`` (Newton steps) (N,).
         """
-        out = self.closed_states(traj, gravity)
+        out = self.closed_states(traj)
         mass, bias, drift = passes.rate_pass(self, out["q"], out["qd"])
         qdd = out["qdd"] = actuation.complete_rates(out["jac"], self.act, self.passive,
                                              out.pop("inputs")[2], bias=drift)
         out["tau_tree"] = np.einsum("nij,nj->ni", mass, qdd) + bias
         return out
 
-    def run(self, traj, gravity):
+    def run(self, traj):
         """The section-5 table and a report (rank, cond, closure residual, Newton iterations).
 
         Pass 1 and 2 (`kinematics`): closure, rates, M qdd + h; one batched least squares;
         pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_passes`);
         wrenches moved to the joint centres.
         """
-        kin = self.kinematics(traj, gravity)
+        kin = self.kinematics(traj)
         n = traj.t.size
         tau, lam, report = actuation.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
@@ -442,7 +372,11 @@ _CACHE = {}
 
 
 def engine(params, variant="modified"):
-    """The cached `Engine` of a parameter set and variant (built once: xacro, MjSpec)."""
+    """The cached `Engine` of a parameter set (gravity included) and variant (built once).
+
+    The model's gravity is the parameter set's (`mjcf.build`); nothing writes into a cached
+    engine's model. `engine_for` gives the engine of a trajectory's gravity.
+    """
     variant = variant if params.mechanism == "tripteron" else "modified"
     key = pickle.dumps((variant, params))  # exact: repr() would round the floats
     if key not in _CACHE:
@@ -450,6 +384,11 @@ def engine(params, variant="modified"):
             _CACHE.clear()
         _CACHE[key] = Engine(params, variant)
     return _CACHE[key]
+
+
+def engine_for(params, traj, variant="modified"):
+    """The cached `Engine` for a trajectory: the parameters under its effective gravity."""
+    return engine(params.with_gravity(traj.effective_gravity(params)), variant)
 
 
 def solve_with_report(params, traj, variant="modified"):
@@ -463,8 +402,7 @@ def solve_with_report(params, traj, variant="modified"):
     """
     if traj.mechanism != params.mechanism:
         raise ValueError("parameters and trajectory are for different mechanisms")
-    gravity = params.gravity if traj.gravity is None else traj.gravity
-    return engine(params, variant).run(traj, gravity)
+    return engine_for(params, traj, variant).run(traj)
 
 
 def report_line(rep):
@@ -493,17 +431,3 @@ def solve(params, traj, variant="modified"):
         WorkspaceError: unreachable or singular pose (time and, where known, limb or leg).
     """
     return solve_with_report(params, traj, variant)[0]
-
-
-def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
-    """Actuated accelerations of MuJoCo's forward dynamics (`mujoco_forward`), shape (N, 3)."""
-    from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
-
-    return mujoco_forward.forward_accelerations(params, traj, act, variant, method)
-
-
-def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco"):
-    """RK4 simulation with MuJoCo's forward dynamics (`mujoco_forward.simulate`), (N_out, 3)."""
-    from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
-
-    return mujoco_forward.simulate(params, fine, act, t_end, variant, method)
