@@ -12,9 +12,9 @@ from tripteron_cases import SHORT_EQ71_TOML
 from validate.__main__ import main
 from validate.compare import compare_tables
 from validate.gates import load_tiers
+from validate.perturb import perturbed
 from validate.report import read_results, render_readme, results_csv, results_frame
 from validate.reportdir import MARKER
-from validate.runner import perturbed
 
 ROOT = Path(__file__).resolve().parent.parent
 SHORT = SHORT_EQ71_TOML

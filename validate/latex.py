@@ -14,6 +14,7 @@ import io
 from pathlib import Path
 
 from .gates import CHECK_TIERS
+from .units import unit_of
 
 TITLES = {"tripteron": "Tripteron (3-PRRR)", "rps": "3-RPS"}
 # the unit of each quantity group, as siunitx macros
@@ -33,8 +34,6 @@ def escape(text):
 
 
 def _unit(quantity, mechanism):
-    from .report import unit_of
-
     return SI.get(unit_of(quantity, mechanism), escape(unit_of(quantity, mechanism)))
 
 

@@ -13,12 +13,8 @@ from tripteron_rps.columns import column_groups
 
 from .compare import RESULT_COLUMNS, model_pairs
 from .gates import CHECK_TIERS, load_tiers
+from .units import BUILTIN_MECHANISMS, quantity_unit, unit_of
 
-QUANTITY_UNITS = {"energy": "W", "forward_acc": "m/s^2", "drift_window": "m",
-                  "pose": "m, -", "act": "N"}
-MOMENT_UNIT = "N m"
-GENERIC_UNITS = {"act": "N, N m", "lock": "N, N m"}  # prismatic N, revolute N m
-BUILTIN_MECHANISMS = ("tripteron", "rps")
 # quantity -> what its columns are (the reports' units table; docs/columns.md says it all)
 MEANINGS = {
     "act": "actuator forces `act_*` (along the rail / leg / joint axis; N m for a revolute)",
@@ -57,13 +53,6 @@ def versions():
     for name in ("numpy", "mujoco", "pin"):
         out[name] = md.version(name)
     return out
-
-
-def unit_of(quantity, mechanism="tripteron"):
-    """Unit of a quantity group's figures (``N``, ``N m``, ``W``, ...)."""
-    if mechanism not in BUILTIN_MECHANISMS and quantity in GENERIC_UNITS:
-        return GENERIC_UNITS[quantity]
-    return _unit(quantity)
 
 
 def _fmt(x):
@@ -115,12 +104,6 @@ def results_csv(df):
 def read_results(text):
     """Parse a results.csv text back into a frame (tol empty -> NaN)."""
     return pd.read_csv(io.StringIO(text), dtype={"trajectory": str, "passed": bool})
-
-
-def _unit(quantity):
-    if quantity in QUANTITY_UNITS:
-        return QUANTITY_UNITS[quantity]
-    return MOMENT_UNIT if quantity.endswith("_moment") else "N"
 
 
 def render_readme(results_text, env, seconds=None, models=None):
@@ -226,7 +209,7 @@ def _check_table(mech, sub):
     one = sub[sub.model_b == "-"]
     checks = [q for q in CHECK_TIERS if q in set(one.quantity)]
     lines = [f"Checks of one model, {mech}: RMSE / max abs ("
-             + ", ".join(f"{q} [{_unit(q)}]" for q in checks) + "); tol is the RMSE "
+             + ", ".join(f"{q} [{quantity_unit(q)}]" for q in checks) + "); tol is the RMSE "
              "tolerance of the check's tier.", "",
              "| trajectory | model | " + " | ".join(checks) + " |",
              "|" + " --- |" * (2 + len(checks))]

@@ -14,6 +14,7 @@ from tripteron_rps.errors import InputError
 
 from .compare import models_of
 from .models import describe_left_out, left_out, user_table
+from .perturb import perturbed
 
 
 def parameters(traj, options):
@@ -34,7 +35,7 @@ def case_tables(traj, base, perturbations, options, seconds, step=None):
     Args:
         traj: the trajectory (built-in mechanism).
         base: its parameters (`parameters`).
-        perturbations: model name -> {dotted field: factor} (`runner.perturbed`).
+        perturbations: model name -> {dotted field: factor} (`perturb.perturbed`).
         options: `RunOptions`.
         seconds: dict filled with each model's wall time [s].
         step: called with each model's name once it is done (a progress bar), or None.
@@ -43,8 +44,6 @@ def case_tables(traj, base, perturbations, options, seconds, step=None):
         (tables: name -> array (N, len(COLUMNS)), NaN where a model left a column out;
         provided: name -> the columns it provides; info: name -> {source, left_out}).
     """
-    from .runner import perturbed
-
     mech = traj.mechanism
     columns = COLUMNS[mech]
     tables, provided, info = {}, {}, {}

@@ -39,7 +39,9 @@ import numpy as np
 
 from tripteron_rps.columns import RPS_JOINTS, RPS_LEGS, TRIPTERON_JOINTS, TRIPTERON_LIMBS
 from tripteron_rps.engines import modelgen
+from tripteron_rps.engines.closed_loop import newton_passive
 from tripteron_rps.engines.mujoco_engine.urdf_mjcf import mjcf_xml, mjspec_from_urdf
+from tripteron_rps.params import load_params
 
 #: Tripteron EE position of the `home` keyframe [m]: the centre of the paper's eq. (71).
 TRIPTERON_HOME = np.array([0.7, 0.4, 0.2])
@@ -257,8 +259,6 @@ def equality_rows(m, d, q):
 
 def _close_home(m, qpos, actuated):
     """Close the split hinges of an assembled tree configuration by Newton (actuated fixed)."""
-    from tripteron_rps.engines.closed_loop import newton_passive
-
     d = mujoco.MjData(m)
     act = [m.jnt_dofadr[m.joint(n).id] for n in actuated]
     passive = np.setdiff1d(np.arange(m.nv), act)
@@ -329,8 +329,6 @@ def write_generated(out_dir=modelgen.GENERATED_DIR, params_by_mech=None):
     Returns:
         list of the paths written.
     """
-    from tripteron_rps.params import load_params
-
     params_by_mech = params_by_mech or {m: load_params(m) for m in ("tripteron", "rps")}
     out_dir = Path(out_dir)
     written = []
