@@ -28,6 +28,7 @@ from tripteron_rps import rps
 from tripteron_rps.geometry import soa
 from tripteron_rps.geometry.spatial import quat_to_rot, rot_to_quat
 from tripteron_rps.rps import closure as rps_closure
+from tripteron_rps.rps import continuation as rc
 from tripteron_rps.rps import dynamics as rps_dynamics
 from tripteron_rps.rps import kinematics as rk
 from tripteron_rps.rps.kinematics import kinematics, singularity_ratio
@@ -114,14 +115,14 @@ def test_hermite_predictor_is_fifth_order():
     y = [tuple(np.array([q.deriv(k)(t) for q in polys])[:, None] for k in range(3))
          for t in (t0, t0 + h)]
     s = np.linspace(0.0, 1.0, 11)
-    got = rk._hermite(s, h, *y)
+    got = rc._hermite(s, h, *y)
     np.testing.assert_allclose(got, np.array([q(t0 + h * s) for q in polys]), atol=TOL_EXACT)
     traj = random_trajectory(7, n=10_001)
     kin = kinematics(PARAMS, traj.t, traj.q, traj.qd, traj.qdd)
     d = soa.to_components_first(traj.q)
-    coarse = rk._coarse(PARAMS, d, soa.to_components_first(traj.qd),
+    coarse = rc._coarse(PARAMS, d, soa.to_components_first(traj.qd),
                         soa.to_components_first(traj.qdd))
-    p, e = rk._predict(PARAMS, traj.t, d, coarse, slice(0, traj.t.size))
+    p, e = rc._predict(PARAMS, traj.t, d, coarse, slice(0, traj.t.size))
     assert np.abs(p.T - kin["p"]).max() <= TOL_EXACT
     assert np.abs(np.abs((e.T * kin["e"]).sum(axis=1)) - 1).max() <= TOL_EXACT
 
@@ -130,9 +131,9 @@ def test_blocks_and_coarse_path_equal_single_samples():
     """A long call (coarse poses, Hermite predictions, several blocks) equals one-sample calls
     (continuation from home) at the block seams and the ends: same branch, 1e-10."""
     traj = random_trajectory(8, n=9000)
-    assert traj.t.size > 2 * rk.BLOCK
+    assert traj.t.size > 2 * rc.BLOCK
     batch = rps.solve(PARAMS, traj)
-    for i in (0, rk.BLOCK - 1, rk.BLOCK, 2 * rk.BLOCK, traj.t.size - 1):
+    for i in (0, rc.BLOCK - 1, rc.BLOCK, 2 * rc.BLOCK, traj.t.size - 1):
         one = tr.Trajectory.from_arrays("rps", traj.t[i:i + 1], traj.q[i:i + 1],
                                         traj.qd[i:i + 1], traj.qdd[i:i + 1])
         np.testing.assert_allclose(rps.solve(PARAMS, one)[0], batch[i], atol=TOL_WRENCH, rtol=0,

@@ -24,7 +24,7 @@ import numpy as np
 from tripteron_rps.geometry import soa
 from tripteron_rps.geometry.spatial import rot_to_quat
 from tripteron_rps.rps import dynamics as rps_dynamics
-from tripteron_rps.rps.kinematics import _blocks
+from tripteron_rps.rps.continuation import _blocks
 
 from . import denoc
 from .denoc import cross3, matvec

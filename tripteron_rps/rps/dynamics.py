@@ -41,8 +41,9 @@ from ..errors import WorkspaceError
 from ..geometry import soa
 from ..geometry.soa import cross, dot, matvec, matvec_t
 from .closure import constants
+from .continuation import _blocks
 from .denoc import child_twist_cf, child_twist_rate_cf, newton_euler_cf, transfer_wrench_cf
-from .kinematics import _blocks, _kinematics, kinematics
+from .kinematics import _kinematics, kinematics
 
 E0_MIN = 1e-6  # [-] smallest admissible Euler parameter e0 of joint 7 (G* has 1/e0, errata R3)
 
