@@ -10,7 +10,7 @@ from tripteron_rps import InputError, load_params
 from tripteron_rps.params import MODELS_DIR
 
 
-def test_tripteron_values_match_issue_table():
+def test_tripteron_values_match_the_paper_table():
     p = load_params("tripteron")
     assert [limb.name for limb in p.limbs] == ["x", "y", "z"]
     np.testing.assert_array_equal(p.limbs[1].b, [1.10, 0.0, 0.063])

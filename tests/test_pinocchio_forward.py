@@ -86,8 +86,9 @@ def test_forward_returns_the_trajectory_accelerations(mechanism, variant, gravit
 
 
 def test_original_variant_driven_by_the_modified_forces():
-    """The over-constrained Tripteron needs the same actuator forces as the modified one (issue
-    4), so the modified forces give the trajectory's accelerations in the original mechanism."""
+    """The over-constrained Tripteron needs the same actuator forces as the modified one
+    (docs/columns.md: only its joint moments are indeterminate), so the modified forces give
+    the trajectory's accelerations in the original mechanism."""
     params = load_params("tripteron")
     traj = _sines("tripteron", 21, np.linspace(0.0, 0.2, 11))
     act = _engine_forces(params, traj, "modified")

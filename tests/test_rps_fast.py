@@ -2,7 +2,7 @@
 
 Closed-form solves with the closure Jacobian against LAPACK; the component-first helpers
 (`tripteron_rps.geometry.soa`) against `geometry.spatial` and scipy; the leg-batched twists of
-`rps_dynamics` against the subsystem-by-subsystem DeNOC recursion with the matrices N
+`rps.dynamics` against the subsystem-by-subsystem DeNOC recursion with the matrices N
 (`rps_ref.subsystems`); and eq. (32) itself, assembled here the literal way (9 x 9, N^T of every
 unknown's unit wrench, M of eq. 9 as a 6 x 6 matrix), satisfied by the model's actuator forces
 and multipliers.
@@ -149,7 +149,7 @@ def model():
 
 
 def test_leg_batched_twists_equal_the_subsystem_recursion(model):
-    """`rps_dynamics.twists` (all legs at once, Q G* = (R8 + R3)/e0) = `rps_ref.subsystems`."""
+    """`rps.dynamics.twists` (all legs at once, Q G* = (R8 + R3)/e0) = `rps_ref.subsystems`."""
     traj, kin, _, subs = model
     fast = rps_dynamics.twists(PARAMS, rk._kinematics(PARAMS, traj.t, traj.q, traj.qd,
                                                         traj.qdd))

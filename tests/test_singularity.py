@@ -8,9 +8,9 @@ block's sigma_min / sigma_max, dimensionless:
 
 * Tripteron, per limb: the EE joint's velocity per unit tip speed of the upper and lower links,
   B_i = [e x u_hat, e x l_hat]; sigma_min / sigma_max = tan(phi' / 2), phi' the elbow angle
-  from stretched or folded (`tripteron_kinematics.singularity_measure`);
+  from stretched or folded (`tripteron.kinematics.singularity_measure`);
 * 3-RPS: the closure Jacobian of eq. (16) on the platform pose (p, r_p dtheta)
-  (`rps_kinematics.singularity_measure`).
+  (`rps.kinematics.singularity_measure`).
 
 Tolerances: the loosest Newton tolerance of the models on a closure, `NEWTON` = 1e-14 m, moves
 a force by at most ~ NEWTON / (L measure^2) relative (L the link or platform lever, the

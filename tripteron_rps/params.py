@@ -105,7 +105,7 @@ class TripteronParams:
         ee_inertia: Diagonal inertia in world axes [kg m^2], shape (3,).
         gravity: Magnitude of the gravitational acceleration along -z [m/s^2].
         singular_tol: Singularity threshold on each limb's sigma_min / sigma_max
-            (`tripteron_kinematics.singularity_measure`) [-], in (0, 1).
+            (`tripteron.kinematics.singularity_measure`) [-], in (0, 1).
         source: The yaml file.
     """
 
@@ -187,7 +187,7 @@ class RpsParams:
             shape (3,).
         gravity: Magnitude along -z [m/s^2].
         singular_tol: Singularity threshold on sigma_min / sigma_max of the platform's closure
-            Jacobian (`rps_kinematics.singularity_measure`) [-], in (0, 1).
+            Jacobian (`rps.kinematics.singularity_measure`) [-], in (0, 1).
         source: The yaml file.
     """
 

@@ -1,10 +1,10 @@
 """The workspace of each mechanism: the one accept/reject decision shared by every model.
 
 A sample is refused when it is out of reach or singular, by the analytical kinematics'
-definitions (docs/singularity.md): `tripteron_kinematics.check_workspace` (each limb's reach
-and its elbow measure, `tripteron_kinematics.singularity_measure`) and
-`rps_kinematics.check_workspace` (leg lengths, assembly, the platform's closure-Jacobian
-measure, `rps_kinematics.singularity_measure`), both against the parameter file's
+definitions (docs/singularity.md): `tripteron.kinematics.check_workspace` (each limb's reach
+and its elbow measure, `tripteron.kinematics.singularity_measure`) and
+`rps.kinematics.check_workspace` (leg lengths, assembly, the platform's closure-Jacobian
+measure, `rps.kinematics.singularity_measure`), both against the parameter file's
 ``singular_tol``. The analytical models take the decision inside their kinematics; the engines
 call `check` on the trajectory before solving their own kinematics from the loop constraints,
 so all models refuse the same samples with the same message.

@@ -37,7 +37,7 @@ def link_states(params, kin):
 
     Args:
         params: `RpsParams`.
-        kin: `rps_kinematics.kinematics` output.
+        kin: `rps.kinematics.kinematics` output.
 
     Returns:
         dict: ``R_lower, R_upper`` (N, 3, 3, 3) frames per leg (axis 1), ``O_upper`` (N, 3, 3),
@@ -60,7 +60,7 @@ def subsystems(params, kin, links):
     """Twists, twist rates and N = N_l N_d of the opened subsystems I, II, III (eqs. 19-29).
 
     The reference form, subsystem by subsystem with the generic `denoc` blocks and the
-    matrices N; the model's path (`rps_dynamics`) computes the same twists for all legs at once
+    matrices N; the model's path (`rps.dynamics`) computes the same twists for all legs at once
     without N, and the tests compare the two.
 
     Returns:
@@ -112,14 +112,14 @@ def subsystems(params, kin, links):
 def inverse_dynamics(params, kin, gravity):
     """Actuator forces, cut-joint multipliers and every joint wrench (eqs. 17-34, then eq. 8).
 
-    Block by block (`rps_kinematics.BLOCK` samples, to stay in cache) by `rps_dynamics.block`:
+    Block by block (`rps.kinematics.BLOCK` samples, to stay in cache) by `rps.dynamics.block`:
     twists by the recursion of eqs. (2)-(4), the links' w* (eq. 8), N^T w* and the
     multipliers' columns by the backward recursion of N^T, eq. (32) solved for the
     multipliers f85, f87 and the actuator forces, then the joint wrenches.
 
     Args:
         params: `RpsParams`.
-        kin: `rps_kinematics.kinematics` output (samples first).
+        kin: `rps.kinematics.kinematics` output (samples first).
         gravity: Magnitude along -z [m/s^2].
 
     Returns:

@@ -8,8 +8,8 @@ either engine installed:
 * `closed_loop`: the two papers' closure rows and batched solves (their Newton and
   minimum-norm step are `tripteron_rps.closed_loop`'s, the one generic core).
 * `registry`: engines for any section-9 mechanism by name (`solve_mechanism`);
-  `pinocchio_generic` is the Pinocchio one.
+  `pinocchio_engine.generic` is the Pinocchio one.
 * `pinocchio`, `mujoco`: ``solve(params, traj, variant="modified")`` -> section-5 table.
-* `urdf_mjcf`, `mjcf`: URDF -> MjSpec and the MJCF writer.
+* `mujoco_engine.urdf_mjcf`, `mjcf`: URDF -> MjSpec and the MJCF writer.
 * `state`: the names of an engine's tree coordinates (`solve --state` columns).
 """

@@ -1,8 +1,8 @@
 """RK4 on the half-step grid: the part shared by both engines' forward simulations.
 
-`pinocchio_forward.simulate` and `mujoco_forward.simulate` integrate the closed-loop forward
-dynamics under actuator forces given on a fine grid t_0, t_0 + h/2, ..., t_0 + n h (an odd
-number of samples): each RK4 step of length h takes its stage forces at t_k (stage 1),
+`pinocchio_engine.forward.simulate` and `mujoco_engine.forward.simulate` integrate the
+closed-loop forward dynamics under actuator forces given on a fine grid t_0, t_0 + h/2, ...,
+t_0 + n h (an odd number of samples): each RK4 step of length h takes its stage forces at t_k (stage 1),
 t_k + h/2 (stages 2 and 3) and t_k + h (stage 4), and the simulated positions are reported on
 the coarse grid t_0, t_0 + h, ... (`half_step_grid`).
 
@@ -10,7 +10,7 @@ the coarse grid t_0, t_0 + h, ... (`half_step_grid`).
 integrate the tangent increment xi from the step's start q (q_stage = integrate(q, xi)), so
 that a configuration space with rotations (a free joint's quaternion) keeps fourth order when
 the stage rate is xi' = dexp^-1(xi) qd. With xi' = qd (no correction) the same stages are what
-`mujoco_forward._rk4_step` computes with ``mj_integratePos``: identical on hinges and slides,
+`mujoco_engine.forward._rk4_step` computes with ``mj_integratePos``: identical on hinges and slides,
 second order in a free joint's rotation.
 
 A windowed replay (`restart_samples`) restarts the simulation from the trajectory's exact

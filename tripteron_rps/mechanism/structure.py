@@ -3,7 +3,7 @@
 Works on any engine model that offers the `closed_loop` rows: an object with
 ``constraints(q) -> (c, J)``, coordinate index arrays ``act`` and ``free``, ``coord_names``
 (joint name per coordinate), ``q_init`` and ``close(q0)`` (Newton; raises on failure), as
-`tripteron_rps.engines.pinocchio_generic.PinocchioMechanism` does.
+`tripteron_rps.engines.pinocchio_engine.generic.PinocchioMechanism` does.
 """
 
 from __future__ import annotations

@@ -5,10 +5,10 @@ Rahmani Hanzaki and Yoosefi's constraint equations, written on the platform pose
 ``B_k = p + R b_k``. Here: their residuals, the Jacobian J (6 x 6) and every solve with it in
 closed form (`factorize`, `solve_jacobian`: exact, no LAPACK call per sample, det J with it),
 the singularity measure, a batched Newton-Raphson and the velocities and accelerations.
-`tripteron_rps.rps_kinematics` follows the poses along a trajectory with these.
+`tripteron_rps.rps.kinematics` follows the poses along a trajectory with these.
 
-Arrays are component-first with the samples last (`tripteron_rps.soa`): a pose is p (3, N) and
-R (3, 3, N) or e (4, N), leg data are (3 legs, N), per-leg vectors (3, 3 legs, N).
+Arrays are component-first with the samples last (`tripteron_rps.geometry.soa`): a pose is
+p (3, N) and R (3, 3, N) or e (4, N), leg data are (3 legs, N), per-leg vectors (3, 3 legs, N).
 """
 
 from __future__ import annotations

@@ -134,7 +134,7 @@ def block(params, kin, gravity):
 
     Args:
         params: `RpsParams`.
-        kin: `rps_kinematics._kinematics` output for the block (samples last).
+        kin: `rps.kinematics._kinematics` output for the block (samples last).
         gravity: Magnitude along -z [m/s^2].
 
     Returns:

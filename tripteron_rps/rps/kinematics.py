@@ -132,7 +132,7 @@ def singularity_measure(params, t, d, d_dot=None, d_ddot=None):
     """Distance of each pose from a singularity, the one definition of every 3-RPS model.
 
     The passive block of the 3-RPS is the closure Jacobian J of eq. (16) on the platform pose
-    (`rps_closure.jacobian`, ``d phi = J [dp; dtheta]`` at fixed leg lengths): the measure is
+    (`rps.closure.jacobian`, ``d phi = J [dp; dtheta]`` at fixed leg lengths): the measure is
     its sigma_min / sigma_max with the rotation measured as r_p dtheta (the balls'
     displacement; `singularity_ratio`), dimensionless, 0 exactly where the platform gains a
     motion at locked legs (and the actuator forces become unbounded), at the assembly's poses

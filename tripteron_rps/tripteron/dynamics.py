@@ -4,7 +4,7 @@ A. Arian, B. Danaei, M. Tale-Masouleh, AUT J. Model. Simul. Eng. 50(1) (2018) 61
 for the paper's MODIFIED, fully constrained mechanism: the z-limb EE joint is revolute about k,
 the x-limb EE joint universal (first axis i fixed in the x lower link, second axis j fixed in the
 EE: it transmits a moment along i x j = k only), the y-limb EE joint spherical (no moment).
-Kinematics (eqs. 5-47) are in `tripteron_kinematics`; errata E1-E9 in `docs/errata.md`.
+Kinematics (eqs. 5-47) are in `tripteron.kinematics`; errata E1-E9 in `docs/errata.md`.
 
 Per limb i (rail axis e_i), free bodies and the joint wrenches of docs/columns.md
 (first-named body on the second, world frame, moment about the joint centre), G = a + g z_hat:
@@ -65,7 +65,7 @@ def joint_wrenches(params, k, gravity):
 
     Args:
         params: `TripteronParams`.
-        k: Component-major kinematics from `tripteron_kinematics.ik_internal`.
+        k: Component-major kinematics from `tripteron.kinematics.ik_internal`.
         gravity: Magnitude g of the gravitational acceleration along -z [m/s^2].
 
     Returns:

@@ -1,7 +1,7 @@
 """MJCF of the mechanisms: the generated URDF tree plus the loop closures as MuJoCo equalities.
 
-The tree comes from `modelgen.urdf_string` through `urdf_mjcf.mjspec_from_urdf` (bare rigid
-bodies, no limits, damping or armature); the closures from `modelgen.closures`
+The tree comes from `modelgen.urdf_string` through `urdf_mjcf.mjspec_from_urdf` (bare
+rigid bodies, no limits, damping or armature); the closures from `modelgen.closures`
 (`closed_loop.Closure`: joint A on B, frames C_A on A and C_B on B). This module turns them
 into a `mujoco.MjSpec` (model frame: world, z up, gravity (0, 0, -g)):
 
@@ -340,7 +340,7 @@ def write_generated(out_dir=modelgen.GENERATED_DIR, params_by_mech=None):
 
 
 def mjcf_text(params, variant="modified"):
-    """The MJCF document of a mechanism at full precision (`urdf_mjcf.mjcf_xml`)."""
+    """The MJCF document of a mechanism at full precision (`mujoco_engine.urdf_mjcf.mjcf_xml`)."""
     model = build(params, variant)
     urdf = next(n for n, mv in modelgen.URDF_FILES.items()
                 if mv[0] == model.mechanism and (mv[1] or "modified") == model.variant)

@@ -7,7 +7,7 @@ qy, qz); qvel: free joint (world linear velocity, body angular velocity)):
 1. Kinematics from the MuJoCo closures: the actuated joints set from the inputs (Tripteron
    p_i = (r - b_i) . e_i, 3-RPS s_k = d_k - L_upper), the passive ones by Newton on the
    equality residuals `efc_pos` with Jacobian `efc_J` (`closed_loop.newton_passive`'s
-   iteration, `mujoco_passes.Newton`), warm-started by cubic extrapolation from the previous
+   iteration, `mujoco_engine.passes.Newton`), warm-started by cubic extrapolation from the previous
    four samples (one Newton step per sample). Sample 0 starts from
    `modelgen.tripteron_assembly` (the yaml's elbow branch) or the 3-RPS home keyframe.
 2. Rates: J_c qd = 0 and J_c qdd + Jdot_c qd = 0 with the actuated rates given
@@ -30,9 +30,9 @@ is unique up to three self-stress states. `solve_actuation`'s null space carries
 force and no joint force (tested); the table gives the moments minimising the sum of squared
 moment norms over the nine joints (`closed_loop.min_norm_moments`).
 
-The per-sample loops are `mujoco_passes` (three passes calling only the MuJoCo stages each
+The per-sample loops are `mujoco_engine.passes` (three passes calling only the MuJoCo stages each
 reads; everything between them batched over the samples). Forward dynamics
-(`forward_accelerations`, `simulate`, for the harness) are in `mujoco_forward`. Cost on this
+(`forward_accelerations`, `simulate`, for the harness) are in `mujoco_engine.forward`. Cost on this
 2-core machine (1000 samples, best of 9 runs): about 45 us per sample (modified Tripteron),
 50 us (3-RPS) and 65 us (original Tripteron: three more `mj_rnePostConstraint` per sample for
 the self-stress states, and a full SVD in `solve_actuation`); about half is the four to six
@@ -303,7 +303,7 @@ class Engine:
         """Closed configurations, rates and M qdd + h of every sample (steps 1-3).
 
         Pass 1 per sample: Newton closure (`predict` start); batched velocity; pass 2 per
-        sample: drift Jdot_c qd, M and qfrc_bias; batched acceleration (`mujoco_passes`).
+        sample: drift Jdot_c qd, M and qfrc_bias; batched acceleration (`mujoco_engine.passes`).
 
         Returns:
             dict of arrays over the N samples: ``q`` (N, nq), ``qd``, ``qdd``, ``tau_tree``
@@ -321,7 +321,7 @@ class Engine:
         """The section-5 table and a report (rank, cond, closure residual, Newton iterations).
 
         Pass 1 and 2 (`kinematics`): closure, rates, M qdd + h; one batched least squares;
-        pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_passes`);
+        pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_engine.passes`);
         wrenches moved to the joint centres.
         """
         kin = self.kinematics(traj)

@@ -3,14 +3,14 @@
 The mechanism is the tree of the generated URDF plus the loop closures of `modelgen`
 (`closed_loop.Closure`). In this order:
 
-1. Kinematics from the actuated coordinates only (`pinocchio_kinematics.positions`): Newton on
-   the closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
+1. Kinematics from the actuated coordinates only (`kinematics.positions`): Newton on the
+   closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
    or the level home pose (3-RPS), warm-started along the trajectory (sequentially, or coarse
    to fine when the inputs are smooth enough), after the models' shared workspace decision
    (`tripteron_rps.workspace.check`: unreachable or singular samples are refused first).
 2. qd from J_c qd = 0 and qdd from J_c qdd = -J_c' qd, the drift J_c' qd from the closure
    frames' classical accelerations after `forwardKinematics(q, qd, 0)`
-   (`pinocchio_kinematics.rates`).
+   (`pinocchio_engine.kinematics.rates`).
 3. M qdd + h = `rnea(q, qd, qdd)`; [S  J_c^T] [tau; lambda] = M qdd + h by least squares
    (`actuation.solve_actuation`, batched over the samples: rank, condition number, null space).
 4. Joint wrenches: `rnea(q, qd, qdd, fext)` with the multipliers as external forces on both
@@ -30,7 +30,7 @@ joints of one limb (pu_x_my - ul_x_my, ...) are determined. The table gives the 
 moments (`closed_loop.min_norm_moments`: least sum of squared moment norms over the nine
 joints, world axes, section-5 points; batched normal equations in `_min_norm_moments`).
 
-Loops (for speed): no per-sample model building (`pinocchio_state.engine` caches the model,
+Loops (for speed): no per-sample model building (`pinocchio_engine.build.engine` caches the model,
 data and numpy views into it); per sample only Pinocchio calls and view gathers: the
 kinematics passes, one `forwardKinematics` for the drift, `rnea` for M qdd + h, and `rnea` with
 the external forces for the joint wrenches. Everything else is batched over the samples,

@@ -5,7 +5,7 @@ s_k = d_k - L_upper), Newton on the closure residual c(q) = 0 for the passive co
 (`closed_loop.newton_passive`), from the yaml's elbow branch (Tripteron,
 `modelgen.tripteron_assembly`) or the level home pose (3-RPS, continued in small steps to the
 first sample). Then, for speed, without per-sample model work
-(`pinocchio_state.Engine`):
+(`pinocchio_engine.build.Engine`):
 
 * Sequential pass (`sequential._sequential`): each sample is warm-started from a cubic Lagrange
   extrapolation of the previous solutions (`_predict`, error O(dt^4)); one step with the
@@ -220,7 +220,7 @@ def positions(eng, params, traj, variant, s):
 
     Returns:
         dict: ``q`` (N, nq), ``jac`` J_c (N, m, nv), ``joint_rot`` (N, J, 3, 3), ``joint_pos``
-        (N, J, 3) the world placements of `pinocchio_state.Engine.joints`, ``frame_rot``,
+        (N, J, 3) the world placements of `pinocchio_engine.build.Engine.joints`, ``frame_rot``,
         ``frame_pos`` those of the closure frames (N, 2k, ...), ``ee_rot``, ``ee_pos`` the
         end-effector frame's,
         ``closure_residual`` and ``newton_iterations`` (N,), ``stride`` (1: sequential).
@@ -248,7 +248,7 @@ def _frame_drift(eng, kin, vel, acc):
     The drift is [classical acceleration; angular acceleration] at qdd = 0.
 
     Args:
-        vel, acc: ``data.v[j]``, ``data.a[j]`` of `pinocchio_state.Engine.frame_joints` after
+        vel, acc: ``data.v[j]``, ``data.a[j]`` of `pinocchio_engine.build.Engine.frame_joints` after
             ``forwardKinematics(q, qd, 0)`` (joint frame, about its origin), shape (N, J, 6).
 
     Returns:
