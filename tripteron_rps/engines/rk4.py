@@ -2,9 +2,9 @@
 
 `pinocchio_engine.forward.simulate` and `mujoco_engine.forward.simulate` integrate the
 closed-loop forward dynamics under actuator forces given on a fine grid t_0, t_0 + h/2, ...,
-t_0 + n h (an odd number of samples): each RK4 step of length h takes its stage forces at t_k (stage 1),
-t_k + h/2 (stages 2 and 3) and t_k + h (stage 4), and the simulated positions are reported on
-the coarse grid t_0, t_0 + h, ... (`half_step_grid`).
+t_0 + n h (an odd number of samples): each RK4 step of length h takes its stage forces at t_k
+(stage 1), t_k + h/2 (stages 2 and 3) and t_k + h (stage 4), and the simulated positions are
+reported on the coarse grid t_0, t_0 + h, ... (`half_step_grid`).
 
 `rkmk4_step` is the classical RK4 tableau in Runge-Kutta-Munthe-Kaas form: the stages
 integrate the tangent increment xi from the step's start q (q_stage = integrate(q, xi)), so
