@@ -185,13 +185,11 @@ def test_closure_set_equals_the_per_frame_rows():
     for i in range(n):
         fa, fb = ([rows.FrameKinematics(pos[i, s, j], rots[i, s, j], jac[i, s, j], acc[i, s, j])
                    for j in range(k)] for s in (0, 1))
-        res, jc = cs.residual_jacobian(pos[i, 0], rots[i, 0], jac[i, 0], pos[i, 1], rots[i, 1],
-                                       jac[i, 1])
+        res, jc = cs.stacked_rows(pos[i].reshape(2 * k, 3), rots[i].reshape(2 * k, 3, 3),
+                                  jac[i].reshape(2 * k, 6, nv))
         np.testing.assert_allclose(res, rows.residual(closures, fa, fb), atol=ROUNDOFF)
         np.testing.assert_allclose(jc, rows.jacobian(closures, fa, fb), atol=ROUNDOFF)
         ref = rows.drift(closures, fa, fb, qd[i])
-        np.testing.assert_allclose(cs.drift(rots[i, 0], jac[i, 0], acc[i, 0], rots[i, 1],
-                                            jac[i, 1], acc[i, 1], qd[i]), ref, atol=ROUNDOFF)
         np.testing.assert_allclose(batch[i], ref, atol=ROUNDOFF)
 
 

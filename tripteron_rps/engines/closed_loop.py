@@ -93,11 +93,6 @@ class Closure:
 _solve = solve_small
 
 
-def _cross_t(a, b):
-    """Cross product of two 3-sequences of floats, as a tuple (pure Python: no array overhead)."""
-    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
-
-
 class ClosureSet:
     """Closure residuals, Jacobian and drift for a fixed list of closures.
 
@@ -228,32 +223,6 @@ class ClosureSet:
         ra, rb = rot_a.tolist(), rot_b.tolist()
         return [((ra[n][0][i], ra[n][1][i], ra[n][2][i]), (rb[n][0][j], rb[n][1][j], rb[n][2][j]))
                 for n, i, j in self.pairs]
-
-    def residual_jacobian(self, pos_a, rot_a, jac_a, pos_b, rot_b, jac_b):
-        """(c (m,), J_c (m, nv)), the rows of the module table (via `stacked_rows`)."""
-        return self.stacked_rows(np.concatenate([pos_a, pos_b]), np.concatenate([rot_a, rot_b]),
-                                 np.concatenate([jac_a, jac_b]))
-
-    def drift(self, rot_a, jac_a, drift_a, rot_b, jac_b, drift_b, qd):
-        """J_c' qd (m,), as `drift`; `drift_*` are the frames' jac' qd, shape (k, 6)."""
-        ddrift = drift_b - drift_a
-        if not self.pairs:
-            return ddrift[:, :3].ravel()
-        out = np.empty(self.n_rows)
-        out[self.point_rows] = ddrift[:, :3].ravel()
-        om_a, om_b = (jac_a[:, 3:] @ qd).tolist(), (jac_b[:, 3:] @ qd).tolist()
-        dal = ddrift[:, 3:].tolist()
-        vals = []
-        for (n, _, _), (u, w) in zip(self.pairs, self._uw(rot_a, rot_b), strict=True):
-            m = _cross_t(w, u)
-            m_dot = [x + y for x, y in zip(_cross_t(_cross_t(om_b[n], w), u),
-                                           _cross_t(w, _cross_t(om_a[n], u)), strict=True)]
-            dom = [x - y for x, y in zip(om_b[n], om_a[n], strict=True)]
-            vals.append(sum(x * y for x, y in zip(m, dal[n], strict=True))
-                        + sum(x * y for x, y in zip(m_dot, dom, strict=True)))
-        out[self.angular_rows] = vals
-        return out
-
 
     def drift_batch(self, rot_a, drift_a, om_a, rot_b, drift_b, om_b):
         """`drift` over N samples, with the frames' angular velocities given.
