@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .. import closed_loop as core
-from ..closed_loop import solve_small as _solve
+from ..solvers import solve_small as _solve
 from .closed_loop import ClosureError
 
 

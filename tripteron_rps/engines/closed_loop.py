@@ -40,10 +40,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import closed_loop as core
-from ..closed_loop import (
-    NewtonResult,  # noqa: F401  (re-exported: the one Newton's result)
-    solve_small,  # re-exported: the LU fast path
-)
+from ..solvers import solve_small
 
 #: Number of angular rows of each closure kind (all kinds have 3 point rows first).
 ANGULAR_ROWS = {"point": 0, "universal": 1, "revolute": 2, "weld": 3}

@@ -20,7 +20,7 @@ between the passes batched over samples (numpy on a leading sample axis):
 Each MjData array is fetched once per pass (the views stay valid; only the constraint arrays
 are fetched again after each `mj_makeConstraint`), and 3-vector algebra stays out of the
 loops: numpy costs about 1 us per call on small arrays, LAPACK through
-`closed_loop.solve_small` about 3 (`np.linalg.solve`: 10).
+`solvers.solve_small` about 3 (`np.linalg.solve`: 10).
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ import mujoco
 import numpy as np
 
 from tripteron_rps import progress
-from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.errors import WorkspaceError
+from tripteron_rps.solvers import solve_small
 
 
 def lagrange_weights(t):
@@ -59,7 +59,7 @@ def lagrange_weights(t):
 class Newton:
     """`closed_loop.newton_passive` on the MuJoCo equalities of one engine (pass 1).
 
-    The same iteration (`closed_loop.solve_small` on the passive columns, steps clipped to
+    The same iteration (`solvers.solve_small` on the passive columns, steps clipped to
     `max_step`, q moved by `mj_integratePos`), with the MjData views fetched once.
 
     Args:
@@ -99,7 +99,7 @@ class Newton:
                 return q, err, it
             if it == self.max_iter:
                 return None
-            dvp = cl.solve_small(d.efc_J.reshape(self.shape)[:, passive], -res)
+            dvp = solve_small(d.efc_J.reshape(self.shape)[:, passive], -res)
             norm = math.sqrt(dvp.dot(dvp))
             if norm > self.max_step:
                 dvp *= self.max_step / norm

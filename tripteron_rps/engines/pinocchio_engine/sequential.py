@@ -18,6 +18,7 @@ from tripteron_rps import progress
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.errors import WorkspaceError
+from tripteron_rps.solvers import solve_small
 
 NEWTON_TOL = 1e-14  # [m, -] closure residual at convergence (the engines' bound: <= 1e-12)
 
@@ -151,7 +152,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
         err, steps = np.inf, 0
         if j >= big:  # one step with the extrapolated Jacobian, then c and J_c there
             jp = np.dot(w[j], jac_rows[j - big:j]).reshape(n_rows, nv)[:, passive]
-            dvp = cl.solve_small(jp, -residual(q))
+            dvp = solve_small(jp, -residual(q))
             if np.dot(dvp, dvp) <= max_step2:  # else leave it to newton_passive's clipped steps
                 if integrate is None:
                     q[passive] += dvp
