@@ -28,10 +28,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 import pytest
+from reference import mujoco_sample as ms
 
 from tripteron_rps.columns import COLUMNS, column_groups
-from tripteron_rps.engines import mjcf, modelgen
-from tripteron_rps.engines import mujoco as mj
+from tripteron_rps.engines import modelgen
+from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import forward as mf
+from tripteron_rps.engines.mujoco_engine import inverse as mj
 from tripteron_rps.errors import WorkspaceError
 from tripteron_rps.params import load_params
 from tripteron_rps.trajectory import Trajectory, load_trajectory
@@ -187,16 +190,15 @@ def test_rps_inertias_and_placements(params):
 
 def _sample0(p, variant, traj):
     """Engine state at sample 0 with the multipliers written: (engine, tau, lam, report)."""
-    from tripteron_rps.engines import closed_loop as cl
+    from tripteron_rps.engines import actuation
 
-    e = mj.engine(p, variant)
-    e.m.opt.gravity[:] = [0.0, 0.0, -traj.effective_gravity(p)]
+    e = mj.engine_for(p, traj, variant)
     a, ad, add = e.inputs(traj)
     res = e.start(traj, a[0])
-    qd, qdd, tau_tree = e.rates(res.jac, ad[0], add[0])
-    tau, lam, report = cl.solve_actuation(e.selection, res.jac, tau_tree)
-    e.load_state(res.q, qd, qdd)
-    e.raw_wrenches(lam)
+    qd, qdd, tau_tree = ms.rates(e, res.jac, ad[0], add[0])
+    tau, lam, report = actuation.solve_actuation(e.selection, res.jac, tau_tree)
+    ms.load_state(e, res.q, qd, qdd)
+    ms.raw_wrenches(e, lam)
     return e, tau, lam, report, res
 
 
@@ -220,8 +222,8 @@ def test_efc_force_and_cfrc_int_bookkeeping(params, path, variant):
     # the batched rate completion of `solve` equals closed_loop.complete_rates per sample
     one = Trajectory.from_arrays(traj.mechanism, traj.t[:1], traj.q[:1], traj.qd[:1],
                                  traj.qdd[:1], gravity=traj.gravity)
-    kin = e.kinematics(one, one.effective_gravity(params[traj.mechanism]))
-    single = e.rates(res.jac, *(x[0] for x in e.inputs(traj)[1:]))
+    kin = e.kinematics(one)
+    single = ms.rates(e, res.jac, *(x[0] for x in e.inputs(traj)[1:]))
     for batched, per_sample in zip((kin["qd"][0], kin["qdd"][0], kin["tau_tree"][0]), single,
                                    strict=True):
         np.testing.assert_allclose(batched, per_sample, atol=1e-12, err_msg=path)
@@ -315,7 +317,7 @@ def test_rps_joints_free_axes(params, solved, path):
     traj, table, _ = solved[Path(path).stem, "modified"]
     cols = COLUMNS["rps"]
     pose = table[:, cols.index("px"):cols.index("e3") + 1]
-    from tripteron_rps.spatial import quat_to_rot
+    from tripteron_rps.geometry.spatial import quat_to_rot
 
     rot = quat_to_rot(pose[:, 3:])
     for k in range(3):
@@ -354,13 +356,13 @@ def test_tripteron_original_variant(params, solved, path):
     null = report.nullspace[e.act.size:]
     assert null.shape[1] == 3 and np.abs(report.nullspace[:e.act.size]).max() < 1e-12
     # moments of the table at sample 0 are orthogonal to each self-stress moment change
-    e.load_state(res.q, *e.rates(res.jac, *(x[0] for x in e.inputs(traj)[1:]))[:2])
-    base_c, com = e.raw_wrenches(lam)
+    ms.load_state(e, res.q, *ms.rates(e, res.jac, *(x[0] for x in e.inputs(traj)[1:]))[:2])
+    base_c, com = ms.raw_wrenches(e, lam)
     centre = e.d.site_xpos[e.centre][None]
     base = e.assemble(base_c[None].copy(), com[None].copy(), centre, lam[None])[0]
     moments = table_o[0, 7:].reshape(9, 6)[:, 3:]
     for k in range(3):
-        cfrc, com = e.raw_wrenches(lam + null[:, k])
+        cfrc, com = ms.raw_wrenches(e, lam + null[:, k])
         delta = e.assemble(cfrc[None].copy(), com[None].copy(), centre,
                            (lam + null[:, k])[None])[0] - base
         assert np.abs(delta[:, :3]).max() < FORCE_ROUNDOFF  # self-stress: no joint force
@@ -442,9 +444,9 @@ def test_forward_accelerations(params, make):
     traj = make(np.linspace(0.0, 1.0, 41))
     p = params[traj.mechanism]
     act, expected = _act(p, traj), _actuated_qdd(p, traj)
-    exact = mj.forward_accelerations(p, traj, act, method="kkt")
+    exact = mf.forward_accelerations(p, traj, act, method="kkt")
     np.testing.assert_allclose(exact, expected, atol=1e-8)
-    soft = mj.forward_accelerations(p, traj, act) - expected
+    soft = mf.forward_accelerations(p, traj, act) - expected
     assert np.sqrt(np.mean(soft**2)) <= 0.1 and np.abs(soft).max() <= 0.5
 
 
@@ -461,7 +463,7 @@ def test_simulate_short_horizon(params):
     fine = _eq71(np.arange(601) * h / 2)
     act = _act(p, fine)
     for method, bound in (("kkt", 1e-9), ("mujoco", 1e-6)):
-        pos = mj.simulate(p, fine, act, method=method)
+        pos = mf.simulate(p, fine, act, method=method)
         assert pos.shape == (301, 3)
         drift = np.linalg.norm(pos - fine.q[::2], axis=1).max()
         assert drift <= bound, (method, drift)
@@ -475,7 +477,7 @@ def test_agreement_with_pinocchio(params, solved, path, variant):
     minimise the same norm), RMSE <= 1e-10 and max abs <= 1e-9. The Tripteron files are
     taken at every 4th sample to keep the test short (Pinocchio ~0.3 ms per sample).
     """
-    from tripteron_rps.engines import pinocchio
+    from tripteron_rps.engines.pinocchio_engine import inverse as pinocchio
 
     traj, table, _ = solved[Path(path).stem, variant]
     step = 4 if traj.mechanism == "tripteron" else 1
@@ -498,7 +500,7 @@ def test_plain_mj_inverse_is_not_the_closed_loop_inverse(params, solved):
     traj, table, _ = solved["tripteron_paper_eq71", "modified"]
     e = mj.engine(params["tripteron"])
     kin = e.kinematics(Trajectory.from_arrays("tripteron", traj.t[500:501], traj.q[500:501],
-                                              traj.qd[500:501], traj.qdd[500:501]), 9.81)
+                                              traj.qd[500:501], traj.qdd[500:501]))
     d = mujoco.MjData(e.m)
     d.qpos[:], d.qvel[:], d.qacc[:] = kin["q"][0], kin["qd"][0], kin["qdd"][0]
     mujoco.mj_inverse(e.m, d)

@@ -8,9 +8,9 @@ block's sigma_min / sigma_max, dimensionless:
 
 * Tripteron, per limb: the EE joint's velocity per unit tip speed of the upper and lower links,
   B_i = [e x u_hat, e x l_hat]; sigma_min / sigma_max = tan(phi' / 2), phi' the elbow angle
-  from stretched or folded (`tripteron_kinematics.singularity_measure`);
+  from stretched or folded (`tripteron.kinematics.singularity_measure`);
 * 3-RPS: the closure Jacobian of eq. (16) on the platform pose (p, r_p dtheta)
-  (`rps_kinematics.singularity_measure`).
+  (`rps.kinematics.singularity_measure`).
 
 Tolerances: the loosest Newton tolerance of the models on a closure, `NEWTON` = 1e-14 m, moves
 a force by at most ~ NEWTON / (L measure^2) relative (L the link or platform lever, the
@@ -29,14 +29,14 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import load_params, load_trajectory, solve_array, workspace
-from tripteron_rps.engines import mujoco as mj
-from tripteron_rps.engines import mujoco_forward
-from tripteron_rps.engines import pinocchio as pe
+from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
+from tripteron_rps.engines.mujoco_engine import log as mujoco_log
+from tripteron_rps.engines.pinocchio_engine import inverse as pe
 from tripteron_rps.errors import TripteronRpsError, WorkspaceError
 from tripteron_rps.params import MODELS_DIR
-from tripteron_rps.rps_kinematics import kinematics as rps_kinematics
+from tripteron_rps.rps.kinematics import kinematics as rps_kinematics
 from tripteron_rps.trajectory import Trajectory, peek_mechanism
-from tripteron_rps.tripteron_kinematics import singularity_measure
+from tripteron_rps.tripteron.kinematics import singularity_measure
 
 MODELS = ("analytic", "pinocchio", "mujoco")
 NEWTON = 1e-14  # [m] the loosest closure tolerance of the three models (Pinocchio's)
@@ -251,7 +251,7 @@ def test_mujoco_warnings_are_routed_and_no_log_file(tmp_path, monkeypatch, capfd
     The RK4 replay under 9e9 N forces diverges (qacc above 1e10): MuJoCo's QACC warning.
     """
     monkeypatch.chdir(tmp_path)
-    monkeypatch.setattr(mj, "_WARNED", set())
+    monkeypatch.setattr(mujoco_log, "_WARNED", set())
     traj = _stretched(TRIPTERON, 0.1, n=5)
     with pytest.raises(TripteronRpsError, match="actuator force not finite or above") as exc:
         mujoco_forward.forward_accelerations(TRIPTERON, traj, np.full((5, 3), 1e12))

@@ -54,7 +54,7 @@ def check(path_or_name, out, err):
 
 
 def _check(path_or_name, out, err):
-    from .engines.pinocchio_generic import NEWTON_TOL, PinocchioMechanism
+    from .engines.pinocchio_engine.generic import NEWTON_TOL, PinocchioMechanism
 
     try:
         mech = load_mechanism(path_or_name)

@@ -33,10 +33,10 @@ from pathlib import Path
 
 import numpy as np
 
-from tripteron_rps import tripteron_kinematics
 from tripteron_rps.engines.closed_loop import Closure
 from tripteron_rps.errors import InputError
 from tripteron_rps.params import MODELS_DIR, load_params
+from tripteron_rps.tripteron import kinematics as tripteron_kinematics
 
 #: Generated file name -> (mechanism, variant); the file is `generated_path(name)`.
 URDF_FILES = {
@@ -416,12 +416,12 @@ def generated_files(params_by_mech=None):
 def _mjcf_hook(out_dir):
     """MJCF WRITER HOOK: the MuJoCo helper's writer regenerates the MJCF files here.
 
-    Calls ``tripteron_rps.engines.mjcf.write_generated(out_dir) -> list[Path]`` when that
-    module exists (`out_dir` None: each mechanism's ``generated/``), so that one command
+    Calls ``tripteron_rps.engines.mujoco_engine.build.write_generated(out_dir) -> list[Path]``
+    when that module exists (`out_dir` None: each mechanism's ``generated/``), so that one command
     (`make models`) regenerates URDF and MJCF.
     """
     try:
-        from tripteron_rps.engines import mjcf
+        from tripteron_rps.engines.mujoco_engine import build as mjcf
     except ImportError:
         return []
     writer = getattr(mjcf, "write_generated", None)

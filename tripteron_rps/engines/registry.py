@@ -18,19 +18,14 @@ from ..errors import InputError, TripteronRpsError
 from ..mechanism.description import output_columns
 
 _ENGINES = {
-    "pinocchio": "tripteron_rps.engines.pinocchio_generic",
-    "mujoco": "tripteron_rps.engines.mujoco_generic",
+    "pinocchio": "tripteron_rps.engines.pinocchio_engine.generic",
+    "mujoco": "tripteron_rps.engines.mujoco_engine.generic",
 }
 
 
 def register(name, module):
     """Register (or replace) the engine `name` as the module path `module`."""
     _ENGINES[name] = module
-
-
-def engine_names():
-    """The registered engine names."""
-    return tuple(_ENGINES)
 
 
 def engine(name):

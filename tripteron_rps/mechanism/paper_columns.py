@@ -31,11 +31,12 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from .. import spatial
 from ..columns import COLUMNS
 from ..engines import modelgen, registry
 from ..errors import InputError, TripteronRpsError
+from ..geometry import spatial
 from ..params import load_params
 from . import papers, papers_rps
 from .description import effective_gravity, load_mechanism, output_columns
@@ -63,9 +64,7 @@ def _axis_motion(kind, axis, q):
     if kind == "prismatic":
         out[:, :3, 3] = q[:, None] * axis
         return out
-    k = spatial.skew(axis)
-    s, c = np.sin(q)[:, None, None], np.cos(q)[:, None, None]
-    out[:, :3, :3] = np.eye(3) + s * k + (1 - c) * (k @ k)  # Rodrigues
+    out[:, :3, :3] = Rotation.from_rotvec(q[:, None] * axis).as_matrix()  # Rodrigues
     return out
 
 
@@ -97,7 +96,9 @@ def platform_pose(params, mech, values):
 
 def _states(model, mech, traj):
     """(table (N, n_cols), joint name -> q (N,)) of a generic engine, with the tree state."""
-    from ..engines import generic, mujoco_generic, pinocchio_generic
+    from ..engines import generic
+    from ..engines.mujoco_engine import generic as mujoco_generic
+    from ..engines.pinocchio_engine import generic as pinocchio_generic
 
     g = effective_gravity(mech, traj.gravity)
     try:

@@ -20,7 +20,7 @@ import re
 import numpy as np
 
 from ..engines import modelgen
-from ..rps_kinematics import check_workspace
+from ..rps.kinematics import check_workspace
 from ..trajectory import Trajectory
 
 #: Section-9 folder of the 3-RPS.
@@ -103,7 +103,7 @@ def leg_trajectory(params, traj):
     """The 3-RPS trajectory (d_1, d_2, d_3) as the folder's coordinates s_k = d_k - L_upper.
 
     The paper's inputs are the leg lengths themselves, so no inverse kinematics is needed;
-    the analytical workspace decision (`rps_kinematics.check_workspace`: assembly and
+    the analytical workspace decision (`rps.kinematics.check_workspace`: assembly and
     singularity) is applied first, so the folder refuses the poses every model refuses.
     """
     check_workspace(params, traj.t, traj.q, traj.qd, traj.qdd)

@@ -1,7 +1,7 @@
 """MJCF of the mechanisms: the generated URDF tree plus the loop closures as MuJoCo equalities.
 
-The tree comes from `modelgen.urdf_string` through `urdf_mjcf.mjspec_from_urdf` (bare rigid
-bodies, no limits, damping or armature); the closures from `modelgen.closures`
+The tree comes from `modelgen.urdf_string` through `urdf_mjcf.mjspec_from_urdf` (bare
+rigid bodies, no limits, damping or armature); the closures from `modelgen.closures`
 (`closed_loop.Closure`: joint A on B, frames C_A on A and C_B on B). This module turns them
 into a `mujoco.MjSpec` (model frame: world, z up, gravity (0, 0, -g)):
 
@@ -38,7 +38,9 @@ import numpy as np
 
 from tripteron_rps.columns import RPS_JOINTS, RPS_LEGS, TRIPTERON_JOINTS, TRIPTERON_LIMBS
 from tripteron_rps.engines import modelgen
-from tripteron_rps.engines.urdf_mjcf import mjcf_xml, mjspec_from_urdf
+from tripteron_rps.engines.closed_loop import newton_passive
+from tripteron_rps.engines.mujoco_engine.urdf_mjcf import mjcf_xml, mjspec_from_urdf
+from tripteron_rps.params import load_params
 
 #: Tripteron EE position of the `home` keyframe [m]: the centre of the paper's eq. (71).
 TRIPTERON_HOME = np.array([0.7, 0.4, 0.2])
@@ -257,8 +259,6 @@ def equality_rows(m, d, q):
 
 def _close_home(m, qpos, actuated):
     """Close the split hinges of an assembled tree configuration by Newton (actuated fixed)."""
-    from tripteron_rps.engines.closed_loop import newton_passive
-
     d = mujoco.MjData(m)
     act = [m.jnt_dofadr[m.joint(n).id] for n in actuated]
     passive = np.setdiff1d(np.arange(m.nv), act)
@@ -330,8 +330,6 @@ def write_generated(out_dir=None, params_by_mech=None):
     Returns:
         list of the paths written.
     """
-    from tripteron_rps.params import load_params
-
     params_by_mech = params_by_mech or {m: load_params(m) for m in ("tripteron", "rps")}
     written = []
     for name, (mech, variant) in MJCF_FILES.items():
@@ -343,7 +341,7 @@ def write_generated(out_dir=None, params_by_mech=None):
 
 
 def mjcf_text(params, variant="modified"):
-    """The MJCF document of a mechanism at full precision (`urdf_mjcf.mjcf_xml`)."""
+    """The MJCF document of a mechanism at full precision (`mujoco_engine.urdf_mjcf.mjcf_xml`)."""
     model = build(params, variant)
     urdf = next(n for n, mv in modelgen.URDF_FILES.items()
                 if mv[0] == model.mechanism and (mv[1] or "modified") == model.variant)

@@ -4,7 +4,7 @@ A. Arian, B. Danaei, M. Tale-Masouleh, AUT J. Model. Simul. Eng. 50(1) (2018) 61
 for the paper's MODIFIED, fully constrained mechanism: the z-limb EE joint is revolute about k,
 the x-limb EE joint universal (first axis i fixed in the x lower link, second axis j fixed in the
 EE: it transmits a moment along i x j = k only), the y-limb EE joint spherical (no moment).
-Kinematics (eqs. 5-47) are in `tripteron_kinematics`; errata E1-E9 in `docs/errata.md`.
+Kinematics (eqs. 5-47) are in `tripteron.kinematics`; errata E1-E9 in `docs/errata.md`.
 
 Per limb i (rail axis e_i), free bodies and the joint wrenches of docs/columns.md
 (first-named body on the second, world frame, moment about the joint centre), G = a + g z_hat:
@@ -30,9 +30,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .columns import TRIPTERON_COLUMNS, TRIPTERON_JOINTS
-from .errors import InputError
-from .tripteron_kinematics import Z_UP, cross3, dot3, ik_internal, kinematics
+from ..columns import TRIPTERON_COLUMNS, TRIPTERON_JOINTS
+from ..errors import InputError
+from .kinematics import Z_UP, cross3, dot3, ik_internal, kinematics
 
 __all__ = ["solve", "kinematics", "joint_wrenches", "energy_rate"]
 
@@ -65,7 +65,7 @@ def joint_wrenches(params, k, gravity):
 
     Args:
         params: `TripteronParams`.
-        k: Component-major kinematics from `tripteron_kinematics.ik_internal`.
+        k: Component-major kinematics from `tripteron.kinematics.ik_internal`.
         gravity: Magnitude g of the gravitational acceleration along -z [m/s^2].
 
     Returns:
@@ -125,7 +125,7 @@ def solve(params, traj):
     """
     if traj.mechanism != "tripteron":
         raise InputError(f"expected a tripteron trajectory, got {traj.mechanism!r}")
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    gravity = float(traj.effective_gravity(params))
     t = np.asarray(traj.t, dtype=float)
     q, qd, qdd = (np.asarray(x, dtype=float) for x in (traj.q, traj.qd, traj.qdd))
     n_samples = t.shape[0]
@@ -156,7 +156,7 @@ def energy_rate(params, traj):
     sum_i act_i p_i' = d/dt (T + V) holds for exact actuator forces (the energy check; the
     harness's ``energy`` rows).
     """
-    gravity = params.gravity if traj.gravity is None else float(traj.gravity)
+    gravity = float(traj.effective_gravity(params))
     k = kinematics(params, traj.q, traj.qd, traj.qdd)
     up, lo = params.upper, params.lower
     e_z = np.array([limb.axis[2] for limb in params.limbs])[:, None]

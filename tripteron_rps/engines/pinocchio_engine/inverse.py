@@ -3,16 +3,16 @@
 The mechanism is the tree of the generated URDF plus the loop closures of `modelgen`
 (`closed_loop.Closure`). In this order:
 
-1. Kinematics from the actuated coordinates only (`pinocchio_kinematics.positions`): Newton on
-   the closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
+1. Kinematics from the actuated coordinates only (`kinematics.positions`): Newton on the
+   closure residual for the passive coordinates from the yaml's elbow branch (Tripteron)
    or the level home pose (3-RPS), warm-started along the trajectory (sequentially, or coarse
    to fine when the inputs are smooth enough), after the models' shared workspace decision
    (`tripteron_rps.workspace.check`: unreachable or singular samples are refused first).
 2. qd from J_c qd = 0 and qdd from J_c qdd = -J_c' qd, the drift J_c' qd from the closure
    frames' classical accelerations after `forwardKinematics(q, qd, 0)`
-   (`pinocchio_kinematics.rates`).
+   (`pinocchio_engine.kinematics.rates`).
 3. M qdd + h = `rnea(q, qd, qdd)`; [S  J_c^T] [tau; lambda] = M qdd + h by least squares
-   (`closed_loop.solve_actuation`, batched over the samples: rank, condition number, null space).
+   (`actuation.solve_actuation`, batched over the samples: rank, condition number, null space).
 4. Joint wrenches: `rnea(q, qd, qdd, fext)` with the multipliers as external forces on both
    bodies of each closure; ``data.f[j]`` is the wrench of the parent on the child of tree joint
    j about the joint frame origin (the joint centre), rotated to world axes; a closure's wrench
@@ -30,7 +30,7 @@ joints of one limb (pu_x_my - ul_x_my, ...) are determined. The table gives the 
 moments (`closed_loop.min_norm_moments`: least sum of squared moment norms over the nine
 joints, world axes, section-5 points; batched normal equations in `_min_norm_moments`).
 
-Loops (for speed): no per-sample model building (`pinocchio_state.engine` caches the model,
+Loops (for speed): no per-sample model building (`pinocchio_engine.build.engine` caches the model,
 data and numpy views into it); per sample only Pinocchio calls and view gathers: the
 kinematics passes, one `forwardKinematics` for the drift, `rnea` for M qdd + h, and `rnea` with
 the external forces for the joint wrenches. Everything else is batched over the samples,
@@ -49,11 +49,12 @@ import pinocchio as pin
 
 from tripteron_rps import progress, workspace
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import actuation
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import pinocchio_kinematics as kinematics
-from tripteron_rps.engines import pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import build as pinocchio_state
+from tripteron_rps.engines.pinocchio_engine import kinematics
 from tripteron_rps.errors import WorkspaceError
-from tripteron_rps.spatial import rot_to_quat
+from tripteron_rps.geometry.spatial import rot_to_quat
 
 _Engine = pinocchio_state.Engine  # the engine state (tests build one from a system)
 NEWTON_TOL = kinematics.NEWTON_TOL
@@ -198,7 +199,7 @@ def solve_detailed(params, traj, variant="modified"):
     tic = time.perf_counter()
     kin = kinematics.rates(engine, kinematics.positions(engine, params, traj, variant, s), sd,
                            sdd)
-    tau, lam, rep = cl.solve_actuation(engine.selection, kin["jac"], kin["tau_tree"])
+    tau, lam, rep = actuation.solve_actuation(engine.selection, kin["jac"], kin["tau_tree"])
     tau_check, tree, closure = _wrenches(engine, kin, lam)
     n = len(traj)
     null_force = np.zeros(n)

@@ -7,13 +7,13 @@ qy, qz); qvel: free joint (world linear velocity, body angular velocity)):
 1. Kinematics from the MuJoCo closures: the actuated joints set from the inputs (Tripteron
    p_i = (r - b_i) . e_i, 3-RPS s_k = d_k - L_upper), the passive ones by Newton on the
    equality residuals `efc_pos` with Jacobian `efc_J` (`closed_loop.newton_passive`'s
-   iteration, `mujoco_passes.Newton`), warm-started by cubic extrapolation from the previous
+   iteration, `mujoco_engine.passes.Newton`), warm-started by cubic extrapolation from the previous
    four samples (one Newton step per sample). Sample 0 starts from
    `modelgen.tripteron_assembly` (the yaml's elbow branch) or the 3-RPS home keyframe.
 2. Rates: J_c qd = 0 and J_c qdd + Jdot_c qd = 0 with the actuated rates given
-   (`closed_loop.complete_rates`); Jdot_c qd from `mj_jacDot` at the equality sites (`_drift`).
+   (`actuation.complete_rates`); Jdot_c qd from `mj_jacDot` at the equality sites (`_drift`).
 3. Tree inverse dynamics M qdd + h from `mj_fullM` and `qfrc_bias` (gravity included), then
-   least squares [S J_c^T][tau; lambda] = M qdd + h (`closed_loop.solve_actuation`: rank and
+   least squares [S J_c^T][tau; lambda] = M qdd + h (`actuation.solve_actuation`: rank and
    condition). Plain `mj_inverse` is not usable: MuJoCo's inverse of its soft constraint
    model derives each equality force from the constraint-space acceleration mismatch, which is
    zero for a consistent closed-loop motion, so the loop forces come out ~1e-7 N and the
@@ -30,9 +30,9 @@ is unique up to three self-stress states. `solve_actuation`'s null space carries
 force and no joint force (tested); the table gives the moments minimising the sum of squared
 moment norms over the nine joints (`closed_loop.min_norm_moments`).
 
-The per-sample loops are `mujoco_passes` (three passes calling only the MuJoCo stages each
+The per-sample loops are `mujoco_engine.passes` (three passes calling only the MuJoCo stages each
 reads; everything between them batched over the samples). Forward dynamics
-(`forward_accelerations`, `simulate`, for the harness) are in `mujoco_forward`. Cost on this
+(`forward_accelerations`, `simulate`, for the harness) are in `mujoco_engine.forward`. Cost on this
 2-core machine (1000 samples, best of 9 runs): about 45 us per sample (modified Tripteron),
 50 us (3-RPS) and 65 us (original Tripteron: three more `mj_rnePostConstraint` per sample for
 the self-stress states, and a full SVD in `solve_actuation`); about half is the four to six
@@ -42,49 +42,18 @@ MuJoCo evaluations per sample, the rest Python call overhead and the batched SVD
 from __future__ import annotations
 
 import pickle
-import sys
 
 import mujoco
 import numpy as np
 
 from tripteron_rps import workspace
 from tripteron_rps.columns import COLUMNS
+from tripteron_rps.engines import actuation, modelgen
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import mjcf, modelgen
-from tripteron_rps.engines import mujoco_passes as passes
+from tripteron_rps.engines.mujoco_engine import build as mjcf
+from tripteron_rps.engines.mujoco_engine import passes
 from tripteron_rps.errors import WorkspaceError
 
-_WARNED = set()  # MuJoCo warning texts already printed by this process
-
-
-def _warning(message):
-    """MuJoCo's warning callback: one ``warning: mujoco: MESSAGE`` line on stderr.
-
-    A text is printed once per process (MuJoCo repeats a warning at every call that meets its
-    condition; its trailing "Time = ..." is dropped for this).
-    """
-    text = " ".join(str(message).split(" Time = ")[0].split())
-    if text not in _WARNED:
-        _WARNED.add(text)
-        sys.stderr.write(f"warning: mujoco: {text}\n")
-
-
-def install_log_handler():
-    """Route MuJoCo's messages away from the raw terminal and the current folder.
-
-    Warnings go to `_warning` (`mujoco.set_mju_user_warning`, which replaces MuJoCo's default
-    processing: its ``WARNING: ...`` console line and its MUJOCO_LOG.TXT in the current
-    folder), and the default log handler writes no file (``MjLogConfig.logto_file``).
-    Installed when this module is imported, so whenever MuJoCo is used through the project;
-    the callbacks are global to the process.
-    """
-    mujoco.set_mju_user_warning(_warning)
-    config = mujoco.MjLogConfig.get()
-    config.logto_file = False
-    config.set()
-
-
-install_log_handler()
 _CONNECT, _WELD = int(mujoco.mjtEq.mjEQ_CONNECT), int(mujoco.mjtEq.mjEQ_WELD)
 #: Newton tolerances on max |closure residual| [m; weld rotation rows 0.5 sin(angle / 2)].
 TOL_CLOSE, TOL_CLOSE_FALLBACK = 4e-15, 1e-12
@@ -213,44 +182,7 @@ class Engine:
             out[:, self._rot_rows] = rows.reshape(acc.shape[0], -1)
         return out
 
-    # -- dynamics --------------------------------------------------------------------------
-    def rates(self, jac, qd_act, qdd_act):
-        """Tree rates and M qdd + h at the closed configuration in `self.d`.
-
-        Returns:
-            (qd (nv,), qdd (nv,), M qdd + h (nv,) [N, N m]).
-        """
-        m, d = self.m, self.d
-        qd = cl.complete_rates(jac, self.act, self.passive, qd_act)
-        d.qvel[:] = qd
-        mujoco.mj_fwdVelocity(m, d)
-        qdd = cl.complete_rates(jac, self.act, self.passive, qdd_act, bias=self._drift(qd))
-        mass = self._mass
-        mujoco.mj_fullM(m, d, mass)
-        return qd, qdd, mass @ qdd + d.qfrc_bias
-
-    def load_state(self, q, qd, qdd):
-        """Put a sample's qpos, qvel, qacc into `self.d` with positions and velocities computed."""
-        m, d = self.m, self.d
-        d.qpos[:] = q
-        mujoco.mj_fwdPosition(m, d)
-        d.qvel[:] = qd
-        mujoco.mj_fwdVelocity(m, d)
-        d.qacc[:] = qdd
-
-    def raw_wrenches(self, lam):
-        """`mj_rnePostConstraint` with efc_force = lam on the state in `self.d`.
-
-        Returns:
-            (cfrc_int of the tree-wrench bodies (n_tree, 6) [moment; force], their c-frame
-            origins subtree_com[body_rootid] (n_tree, 3) [m]).
-        """
-        d = self.d
-        d.efc_force[:] = 0.0
-        d.efc_force[:self.n_rows] = lam
-        mujoco.mj_rnePostConstraint(self.m, d)
-        return d.cfrc_int[self.tree_body], d.subtree_com[self.tree_root]
-
+    # -- dynamics ------------------------------------------------------------------------
     def assemble(self, cfrc, com, centre, lam):
         """Joint wrenches [fx, fy, fz, mx, my, mz] about the centres, shape (N, n_joints, 6).
 
@@ -261,7 +193,7 @@ class Engine:
         n = cfrc.shape[0]
         out = np.zeros((n, len(self.built.wrenches), 6))
         out[:, self.tree, :3] = cfrc[..., 3:]
-        out[:, self.tree, 3:] = cl.shift_moment(cfrc[..., 3:], cfrc[..., :3], com,
+        out[:, self.tree, 3:] = actuation.shift_moment(cfrc[..., 3:], cfrc[..., :3], com,
                                                 centre[:, self.tree])
         for i, rows in zip(self.cut, self.cut_rows, strict=True):
             out[:, i, :3] = lam[:, rows]  # connect: the force of A on B at the ball, no moment
@@ -352,7 +284,7 @@ class Engine:
         mujoco.mj_integratePos(m, q, step, 1.0)
         return q
 
-    def closed_states(self, traj, gravity):
+    def closed_states(self, traj):
         """Closed configurations and velocities of every sample (steps 1-2, positions and rates).
 
         Returns:
@@ -360,42 +292,41 @@ class Engine:
             (N, n_rows, nv), ``residual`` (max closure residual), ``iterations`` (Newton steps)
             (N,), and the actuated ``inputs`` (a, a', a'') (each (N, 3)).
         """
-        self.m.opt.gravity[:] = [0.0, 0.0, -gravity]
         self.check_inputs(traj)
         a, ad, add = self.inputs(traj)
         q, jac, residual, iterations = passes.closure_pass(self, traj, a)
         return {"q": q, "jac": jac, "residual": residual, "iterations": iterations,
-                "qd": cl.complete_rates(jac, self.act, self.passive, ad),
+                "qd": actuation.complete_rates(jac, self.act, self.passive, ad),
                 "inputs": (a, ad, add)}
 
-    def kinematics(self, traj, gravity):
+    def kinematics(self, traj):
         """Closed configurations, rates and M qdd + h of every sample (steps 1-3).
 
         Pass 1 per sample: Newton closure (`predict` start); batched velocity; pass 2 per
-        sample: drift Jdot_c qd, M and qfrc_bias; batched acceleration (`mujoco_passes`).
+        sample: drift Jdot_c qd, M and qfrc_bias; batched acceleration (`mujoco_engine.passes`).
 
         Returns:
             dict of arrays over the N samples: ``q`` (N, nq), ``qd``, ``qdd``, ``tau_tree``
             (N, nv), ``jac`` (N, n_rows, nv), ``residual`` (max closure residual),
             ``iterations`` (Newton steps) (N,).
         """
-        out = self.closed_states(traj, gravity)
+        out = self.closed_states(traj)
         mass, bias, drift = passes.rate_pass(self, out["q"], out["qd"])
-        qdd = out["qdd"] = cl.complete_rates(out["jac"], self.act, self.passive,
+        qdd = out["qdd"] = actuation.complete_rates(out["jac"], self.act, self.passive,
                                              out.pop("inputs")[2], bias=drift)
         out["tau_tree"] = np.einsum("nij,nj->ni", mass, qdd) + bias
         return out
 
-    def run(self, traj, gravity):
+    def run(self, traj):
         """The section-5 table and a report (rank, cond, closure residual, Newton iterations).
 
         Pass 1 and 2 (`kinematics`): closure, rates, M qdd + h; one batched least squares;
-        pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_passes`);
+        pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_engine.passes`);
         wrenches moved to the joint centres.
         """
-        kin = self.kinematics(traj, gravity)
+        kin = self.kinematics(traj)
         n = traj.t.size
-        tau, lam, report = cl.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
+        tau, lam, report = actuation.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
                "rank": report.rank, "cond": report.cond, "lsq": report.residual,
                "q": kin["q"], "qd": kin["qd"], "qdd": kin["qdd"]}
@@ -441,7 +372,11 @@ _CACHE = {}
 
 
 def engine(params, variant="modified"):
-    """The cached `Engine` of a parameter set and variant (built once: xacro, MjSpec)."""
+    """The cached `Engine` of a parameter set (gravity included) and variant (built once).
+
+    The model's gravity is the parameter set's (`mjcf.build`); nothing writes into a cached
+    engine's model. `engine_for` gives the engine of a trajectory's gravity.
+    """
     variant = variant if params.mechanism == "tripteron" else "modified"
     key = pickle.dumps((variant, params))  # exact: repr() would round the floats
     if key not in _CACHE:
@@ -449,6 +384,11 @@ def engine(params, variant="modified"):
             _CACHE.clear()
         _CACHE[key] = Engine(params, variant)
     return _CACHE[key]
+
+
+def engine_for(params, traj, variant="modified"):
+    """The cached `Engine` for a trajectory: the parameters under its effective gravity."""
+    return engine(params.with_gravity(traj.effective_gravity(params)), variant)
 
 
 def solve_with_report(params, traj, variant="modified"):
@@ -462,8 +402,7 @@ def solve_with_report(params, traj, variant="modified"):
     """
     if traj.mechanism != params.mechanism:
         raise ValueError("parameters and trajectory are for different mechanisms")
-    gravity = params.gravity if traj.gravity is None else traj.gravity
-    return engine(params, variant).run(traj, gravity)
+    return engine_for(params, traj, variant).run(traj)
 
 
 def report_line(rep):
@@ -492,17 +431,3 @@ def solve(params, traj, variant="modified"):
         WorkspaceError: unreachable or singular pose (time and, where known, limb or leg).
     """
     return solve_with_report(params, traj, variant)[0]
-
-
-def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
-    """Actuated accelerations of MuJoCo's forward dynamics (`mujoco_forward`), shape (N, 3)."""
-    from tripteron_rps.engines import mujoco_forward
-
-    return mujoco_forward.forward_accelerations(params, traj, act, variant, method)
-
-
-def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco"):
-    """RK4 simulation with MuJoCo's forward dynamics (`mujoco_forward.simulate`), (N_out, 3)."""
-    from tripteron_rps.engines import mujoco_forward
-
-    return mujoco_forward.simulate(params, fine, act, t_end, variant, method)
