@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tripteron_rps.engines import pinocchio_generic as pg
+from tripteron_rps.engines.pinocchio_engine import generic as pg
 from tripteron_rps.engines.registry import solve_mechanism
 from tripteron_rps.errors import InputError, InputWarning
 from tripteron_rps.mechanism import load_mechanism, output_columns

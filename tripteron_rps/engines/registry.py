@@ -28,6 +28,11 @@ def register(name, module):
     _ENGINES[name] = module
 
 
+def engine_names():
+    """The registered engine names."""
+    return tuple(_ENGINES)
+
+
 def engine(name):
     """The engine module called `name` (InputError when unknown or not importable)."""
     if name not in _ENGINES:
