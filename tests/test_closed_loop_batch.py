@@ -131,13 +131,13 @@ def test_batched_newton_matches_the_per_sample_newton():
         return lambda q: (a[i] @ np.sin(q) - target[i] * 0.3,
                           a[i] * np.cos(q)[None, :])
 
-    def evaluate(q):
-        return (np.einsum("nij,nj->ni", a, np.sin(q)) - target * 0.3,
-                a * np.cos(q)[:, None, :])
+    def evaluate(q, which):  # only the problems still moving are evaluated
+        return (np.einsum("nij,nj->ni", a[which], np.sin(q)) - target[which] * 0.3,
+                a[which] * np.cos(q)[:, None, :])
 
     q0 = np.zeros((4, 3))
     free = np.arange(3)
-    q, err, c, _ = cb.newton(evaluate, q0, free, tol=1e-14)
+    q, err, c, _, _ = cb.newton(evaluate, q0, free, tol=1e-14)
     for i in range(4):
         one = cl.newton(evaluate_one(i), q0[i], free, tol=1e-14)
         assert np.abs(q[i] - one.q).max() <= 1e-12 and err[i] <= 1e-14

@@ -248,20 +248,17 @@ def test_massless_link_with_a_closure_frame_is_refused(tmp_path):
         mujoco_generic.engine(mech)
 
 
-def test_batched_run_equals_the_generic_per_sample_solve(case):
-    """The engine's batched passes give the table of the generic half's per-sample solve.
-
-    `generic.solve_states` drives the same engine sample by sample through its single-sample
-    interface (frame_pairs, inverse_dynamics, joint_wrenches) with the core's per-sample
-    functions; the two differ only by Newton's stopping point (1e-12 there, 1e-14 here).
-    """
+def test_lu_fast_path_equals_the_minimum_norm_path(case):
+    """The batched solve with LU steps (square regular passive blocks) and with the
+    minimum-norm SVD everywhere (``fast=False``) give the same table: both close every
+    sample to Newton's target, so they differ by round-off only."""
     mech, traj, table, _ = case
     short = dataclasses.replace(traj, t=traj.t[:10], q=traj.q[:10], qd=traj.qd[:10],
                                 qdd=traj.qdd[:10])
-    per_sample = generic.solve_states(mujoco_generic.engine(mech), short)[0]
+    slow = generic.solve_states(mujoco_generic.engine(mech), short, fast=False)[0]
     det = [i for i, c in enumerate(output_columns(mech))
            if c not in mujoco_generic.indeterminate_columns(mech)]
-    assert _relative(table[:10, det], per_sample[:, det]) <= TOL_AGREE, mech.name
+    assert _relative(table[:10, det], slow[:, det]) <= TOL_AGREE, mech.name
 
 
 @pytest.mark.parametrize("variant", ["modified", "original"])

@@ -11,6 +11,8 @@ stacked arrays ``pos (N, k, 3)``, ``rot (N, k, 3, 3)`` (axes as columns), ``jac 
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .closed_loop import CONSISTENCY_RTOL, RANK_RTOL, ROWS, ClosedLoopError
@@ -118,6 +120,8 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
         elif kind == "universal":
             cs.append(np.einsum("ni,ni->n", r_a[:, :, 0], r_b[:, :, 1])[:, None])
             js.append(cross(r_b[:, :, 1], r_a[:, :, 0])[:, None] @ dw)
+    if not kinds:  # no closure: no rows
+        return np.zeros((len(ja), 0)), np.zeros((len(ja), 0, ja.shape[-1]))
     return np.concatenate(cs, axis=1), np.concatenate(js, axis=1)
 
 
@@ -141,7 +145,7 @@ def closure_drift(kinds, ra, ja, aa, rb, jb, ab, qd):
             m_dot = cross(cross(ob, y_b), x_a) + cross(y_b, cross(oa, x_a))
             out.append((np.einsum("ni,ni->n", cross(y_b, x_a), dw)
                         + np.einsum("ni,ni->n", m_dot, ob - oa))[:, None])
-    return np.concatenate(out, axis=1)
+    return np.concatenate(out, axis=1) if out else np.zeros((len(qd), 0))
 
 
 def loop_wrenches(kinds, ra, rb, lam):
@@ -162,16 +166,16 @@ def loop_wrenches(kinds, ra, rb, lam):
     return out
 
 
-def min_norm(a, b, *, rank_needed=True):
+def min_norm(a, b, *, rank_needed=True, lu=True):
     """`closed_loop.min_norm` over (N, r, c), (N, r): (x, rank, s, vt, residual, scale).
 
     The rank is decided per sample; x uses each sample's own rank. A square system of full
     rank in every sample (its only solution is the minimum-norm one) is solved by LU, with
     the singular values alone for the rank (``vt`` is then None: no null space); with
-    ``rank_needed=False`` (a Newton step) not even those.
+    ``rank_needed=False`` (a Newton step) not even those; ``lu=False``: always the SVD.
     """
     n, rows, cols = a.shape
-    if rows == cols:
+    if rows == cols and lu:
         try:
             x = np.linalg.solve(a, b[..., None])[..., 0]
         except np.linalg.LinAlgError:
@@ -201,11 +205,12 @@ def _inconsistent(residual, scale):
     return (residual > CONSISTENCY_RTOL * scale) & (scale != 0.0)
 
 
-def rates(jac, active, free, rate_active, bias=None, *, full_rank=False):
+def rates(jac, active, free, rate_active, bias=None, *, full_rank=False, lu=True):
     """`closed_loop.rates` over N samples: (N, n); raises at the first bad sample.
 
     ``full_rank=True``: the caller has checked that the free block has full column rank in
-    every sample (e.g. by the singularity measure), so its rank is not decided again.
+    every sample (e.g. by the singularity measure), so its rank is not decided again (a
+    square block is then solved by LU, unless ``lu=False``: the SVD).
 
     Raises:
         ClosedLoopError: (message, sample index in ``.args[1]``) as the per-sample function.
@@ -217,7 +222,7 @@ def rates(jac, active, free, rate_active, bias=None, *, full_rank=False):
     if bias is not None:
         rhs = rhs - bias
     sol, rank, _, _, residual, scale = min_norm(jac[:, :, free], rhs,
-                                                rank_needed=not full_rank)
+                                                rank_needed=not full_rank, lu=lu)
     if residual is None:
         residual, scale = _residual_scale(jac[:, :, free], rhs, sol, np.zeros((n, 1)))
     bad = np.flatnonzero(rank < len(free)) if rank is not None else np.zeros(0, dtype=int)
@@ -234,8 +239,13 @@ def rates(jac, active, free, rate_active, bias=None, *, full_rank=False):
     return x
 
 
-def solve_forces(selection, jac, b):
+def solve_forces(selection, jac, b, free=None):
     """`closed_loop.solve_forces` over N samples.
+
+    `free`: the coordinates S does not select, given when the caller knows the passive
+    block J[:, :, free] is square and regular in every sample (the fast path): then [S J^T]
+    is regular, lambda = J_p^-T b[free] and tau = S^T (b - J^T lambda) by LU, with no gate to
+    test (``null_lam`` empty, ``cond`` nan).
 
     Returns:
         (tau (N, n_act), lam (N, m), null_lam (N, m, k) or None when k differs between
@@ -245,6 +255,12 @@ def solve_forces(selection, jac, b):
         ClosedLoopError: (message, sample index) as the per-sample function.
     """
     n, n_act = jac.shape[0], selection.shape[1]
+    if free is not None:
+        lam = np.linalg.solve(np.swapaxes(jac[:, :, free], 1, 2), b[:, free, None])[..., 0] \
+            if len(free) else np.zeros((n, 0))
+        tau = np.einsum("ia,ni->na", selection, b - np.einsum("nmi,nm->ni", jac, lam))
+        return (tau, lam, np.zeros((n, jac.shape[1], 0)), np.full(n, np.nan),
+                np.full(n, n_act + jac.shape[1]))
     a = np.concatenate([np.broadcast_to(selection, (n,) + selection.shape),
                         np.swapaxes(jac, 1, 2)], axis=2)
     x, rank, s, vt, residual, scale = min_norm(a, b)
@@ -274,42 +290,83 @@ def solve_forces(selection, jac, b):
     return x[:, :n_act], x[:, n_act:], null, np.where(rank > 0, cond, np.inf), rank
 
 
-def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5):
-    """`closed_loop.newton` on N independent problems at once (samples of a trajectory).
+class NewtonResult(NamedTuple):
+    """Outcome of `newton` per problem: the best iterate and the rows there.
 
-    The same minimum-norm steps, clipped to `max_step` per sample; a sample stops moving once
-    its max |c| <= tol.
+    Attributes:
+        q: Best iterate (N, nq); residual_max: its max |c| (N,) (inf if never finite);
+        res: c there (N, m); jac: J there (N, m, nv); iterations: its step count (N,).
+    """
+
+    q: np.ndarray
+    residual_max: np.ndarray
+    res: np.ndarray
+    jac: np.ndarray
+    iterations: np.ndarray
+
+
+def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrate=None,
+           lu=True, stall=15):
+    """The one Newton: c(q) = 0 over the coordinates `free`, for N independent problems.
+
+    Each step is dq_free = -J[:, free]^+ c (`min_norm`: redundant rows and rank deficiency
+    are legal; a square block by LU unless ``lu=False``), clipped to `max_step` in norm per
+    problem far from the solution. A problem stops once its max |c| <= tol, or after `stall`
+    steps without a new smallest residual (a stalled start); only the problems still moving
+    are evaluated. One problem is a batch of 1.
 
     Args:
-        evaluate: ``evaluate(q (N, n)) -> (c (N, m), J (N, m, n))``.
-        q0: Starts, shape (N, n).
-        free: Indices of the coordinates Newton moves.
+        evaluate: ``evaluate(q (B, nq), which (B,)) -> (c (B, m), J (B, m, nv))`` at the
+            iterates of the problems ``which`` (indices into the N problems).
+        q0: Starts, shape (N, nq).
+        free: Indices of the velocity coordinates Newton moves.
+        tol: Convergence on max |c| [m or rad].
+        max_iter: Iteration limit.
+        max_step: Largest step norm [rad or m].
+        integrate: ``integrate(q (B, nq), dv (B, nv)) -> q`` on the configuration manifold
+            (default q[:, free] += dv[:, free], for nq == nv).
 
     Returns:
-        (q (N, n), max |c| (N,), c (N, m), J (N, m, n)) at the returned q: the best iterate
-        of each sample.
+        NewtonResult (the best iterate of each problem; where it did not converge its
+        residual_max is above `tol`: the caller names the rows at fault from `res`).
     """
     q = np.array(q0, dtype=float)
-    best_q, best_err = q.copy(), np.full(q.shape[0], np.inf)
+    n = q.shape[0]
+    best_q, best_err = q.copy(), np.full(n, np.inf)
+    best_it = np.zeros(n, dtype=int)
     best_c = best_j = None
+    todo = np.arange(n)
     for it in range(max_iter + 1):
-        c, j = evaluate(q)
-        err = np.abs(c).max(axis=1) if c.shape[1] else np.zeros(q.shape[0])
-        better = err < best_err
+        c, j = evaluate(q[todo], todo)
         if best_c is None:
-            best_c, best_j = c.copy(), j.copy()
-        best_q[better], best_err[better] = q[better], err[better]
-        best_c[better], best_j[better] = c[better], j[better]
-        todo = err > tol
-        if not todo.any() or it == max_iter:
+            best_c = np.full((n,) + c.shape[1:], np.nan)
+            best_j = np.full((n,) + j.shape[1:], np.nan)
+        err = np.abs(c).max(axis=1) if c.shape[1] else np.zeros(todo.size)
+        better = err < best_err[todo]
+        if better.all():
+            best_q[todo], best_err[todo], best_it[todo] = q[todo], err, it
+            best_c[todo], best_j[todo] = c, j
+        elif better.any():
+            sel = todo[better]
+            best_q[sel], best_err[sel], best_it[sel] = q[sel], err[better], it
+            best_c[sel], best_j[sel] = c[better], j[better]
+        keep = (err > tol) & (it - best_it[todo] <= stall)
+        if it == max_iter or not keep.any():
             break
-        step = -min_norm(j[todo][:, :, free], c[todo], rank_needed=False)[0]
-        norm = np.linalg.norm(step, axis=1, keepdims=True)
-        step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))
-        moved = q[todo]
-        moved[:, free] += step
+        if not keep.all():
+            todo, c, j = todo[keep], c[keep], j[keep]
+        step = -min_norm(j[:, :, free], c, rank_needed=False, lu=lu)[0]
+        norm = np.sqrt(np.einsum("ni,ni->n", step, step))
+        step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))[:, None]
+        if integrate is None:
+            moved = q[todo]
+            moved[:, free] += step
+        else:
+            dv = np.zeros((todo.size, j.shape[2]))
+            dv[:, free] = step
+            moved = integrate(q[todo], dv)
         q[todo] = moved
-    return best_q, best_err, best_c, best_j
+    return NewtonResult(best_q, best_err, best_c, best_j, best_it)
 
 
 def extrapolate(t_known, q_known, t_new):

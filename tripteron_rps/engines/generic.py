@@ -1,18 +1,24 @@
-"""The engine-independent half of every generic engine: rows, continuation, per-sample solve.
+"""The engine-independent half of every generic engine: rows, Newton, the batched solve.
 
-An engine subclasses `MechanismModel` and supplies three things, all in its own coordinate
-order (one coordinate per moving joint):
+An engine subclasses `MechanismModel` and supplies four hooks, in its own coordinate order
+(one coordinate per moving joint; k closures, their 2k frames ordered C_A of every closure,
+then C_B of every closure):
 
-* ``frame_pairs(q, qd=None)`` -> per closure (`closed_loop.Frame` A, Frame B), with the
-  classical accelerations at qdd = 0 when qd is given;
-* ``inverse_dynamics(q, qd, qdd)`` -> b = M qdd + h (generalized forces, gravity included);
-* ``joint_wrenches(q, qd, qdd, lam, pairs, with_motion=True)`` -> (n, 6) parent-on-child
-  wrenches (world axes, about each joint origin) with closure k's wrench W lambda_k applied on
-  B's body at C_B's origin and its opposite on A's body (``with_motion=False``: the
-  multipliers' part alone, no motion and no gravity).
+* ``frames(q)`` at one configuration -> frame origins (2k, 3) [m], axes (2k, 3, 3) (columns,
+  world) and Jacobians (2k, 6, n) (rows [v; omega] of the origin, world axes); views of
+  reused buffers are fine (the caller copies them);
+* ``dynamics_pass(q, qd)`` over N samples -> (acc, ctx): the frames' classical
+  accelerations at qdd = 0 (N, 2k, 6) and whatever the next two hooks need (``ctx``);
+* ``tree_forces(ctx, qdd)`` -> b = M qdd + h (N, n) (generalized forces, gravity included);
+* ``wrench_pass(ctx, qdd, loops, pos)`` -> (N, n_joints, 6) parent-on-child wrenches of
+  ``mech.joints`` (world axes, about each joint origin) with closure c's loop wrench
+  ``loops[:, c]`` (A on B about C_B's origin ``pos[:, k + c]``) applied on B's body and its
+  opposite on A's.
 
-Everything else (the closure and lock rows, Newton, the continuation along a trajectory,
-rates, the force solve, loop wrenches, indeterminate columns) is here, once.
+The hooks only call the engine to fill sample-major arrays; everything else (the closure
+and lock rows, Newton, the continuation along a trajectory, rates, the force solve, loop
+wrenches, indeterminate columns) is the batched core's (`tripteron_rps.closed_loop_batch`),
+here, once. A single configuration is a batch of 1.
 """
 
 from __future__ import annotations
@@ -20,12 +26,18 @@ from __future__ import annotations
 import numpy as np
 
 from .. import closed_loop as cl
+from .. import closed_loop_batch as cb
 from ..errors import WorkspaceError
 from ..mechanism import structure
 from ..mechanism.description import output_columns
 
-#: Newton tolerance on every closure and lock row [m or rad].
-NEWTON_TOL = 1e-12
+#: Newton tolerance on every closure and lock row [m or rad], and the target the trajectory
+#: solve aims at first (a few ulp of metre-sized coordinates: from the extrapolated start
+#: one step gets near 1e-12, a second one to round-off, which keeps the forces of
+#: centimetre-sized models at relative round-off too).
+NEWTON_TOL, NEWTON_TARGET = 1e-12, 1e-14
+#: Samples solved together by the batched Newton (extrapolated up to BLOCK steps ahead).
+BLOCK = 16
 
 
 class MechanismModel:
@@ -38,7 +50,7 @@ class MechanismModel:
             order), of the others (passive and locked), of the locked joints, of the sliders.
         selection: S, (n, n_act).
         q_init: initial_configuration (others 0), (n,); q_lock the locked values.
-        rows: Rows per closure (yaml order).
+        rows: Rows per closure (yaml order); kinds their kinds; k their number.
     """
 
     def __init__(self, mech, idx):
@@ -59,29 +71,47 @@ class MechanismModel:
         self.q_lock = self.q_init[self.locked].copy()
         self._lock_rows = np.zeros((len(self.locked), n))  # J rows e_j of the locks
         self._lock_rows[np.arange(len(self.locked)), self.locked] = 1.0
-        self.rows = [cl.ROWS[c.kind] for c in mech.closures]
-        #: Newton's step solver: None (the minimum-norm SVD step) or `closed_loop.solve_small`
-        #: (LU), which `solve_states` selects when the passive block is square and regular.
-        self.newton_solve = None
+        self.kinds = [c.kind for c in mech.closures]
+        self.k = len(self.kinds)
+        self.rows = [cl.ROWS[kind] for kind in self.kinds]
+        self.n_loop = sum(self.rows)
+        self.order = np.array([idx[j.name] for j in mech.joints], dtype=int)
 
-    def constraints(self, q, pairs=None):
-        """c(q) and J (rows: closures in yaml order, then the locks)."""
-        pairs = self.frame_pairs(q) if pairs is None else pairs
-        cs, js = [], []
-        for c, (fa, fb) in zip(self.mech.closures, pairs, strict=True):
-            r, j = cl.closure_rows(c.kind, fa, fb)
-            cs.append(r)
-            js.append(j)
-        cs.append(q[self.locked] - self.q_lock)
-        js.append(self._lock_rows)
-        return np.concatenate(cs), np.concatenate(js)
+    # -- rows ----------------------------------------------------------------------------
+    def frames_batch(self, q, out=None, which=None):
+        """`frames` of N configurations: pos (N, 2k, 3), rot (N, 2k, 3, 3), jac (N, 2k, 6, n).
 
-    def drift(self, q, qd, pairs=None):
-        """Drift of every row (locks: 0) at (q, qd)."""
-        pairs = self.frame_pairs(q, qd) if pairs is None else pairs
-        parts = [cl.closure_drift(c.kind, fa, fb, qd)
-                 for c, (fa, fb) in zip(self.mech.closures, pairs, strict=True)]
-        return np.concatenate(parts + [np.zeros(len(self.locked))])
+        `out`: arrays (pos, rot, jac) to fill at the rows `which` (default: new arrays).
+        """
+        n = q.shape[0]
+        if out is None:
+            out = (np.empty((n, 2 * self.k, 3)), np.empty((n, 2 * self.k, 3, 3)),
+                   np.empty((n, 2 * self.k, 6, q.shape[1])))
+            which = range(n)
+        pos, rot, jac = out
+        for x, i in zip(q, which, strict=True):
+            pos[i], rot[i], jac[i] = self.frames(x)
+        return out
+
+    def rows_batch(self, q, pos, rot, jac, velocity_rows=False):
+        """The rows c (N, m) and J (N, m, n) of N samples' frames (closures, then the locks)."""
+        k = self.k
+        c, j = cb.closure_rows(self.kinds, pos[:, :k], rot[:, :k], jac[:, :k], pos[:, k:],
+                               rot[:, k:], jac[:, k:], velocity_rows=velocity_rows)
+        n = q.shape[0]
+        c = np.concatenate([c, q[:, self.locked] - self.q_lock], axis=1)
+        j = np.concatenate([j, np.broadcast_to(self._lock_rows, (n,) + self._lock_rows.shape)],
+                           axis=1)
+        return c, j
+
+    def constraints(self, q):
+        """c(q) (m,) and J (m, n) at one configuration (rows: closures, then the locks)."""
+        c, j = self.rows_batch(q[None], *self.frames_batch(q[None]))
+        return c[0], j[0]
+
+    def evaluate(self, q, which=None):
+        """`rows_batch` at N configurations (a `closed_loop_batch.newton` evaluation)."""
+        return self.rows_batch(q, *self.frames_batch(q))
 
     def closure_residuals(self, res):
         """Max |c| per closure (yaml order) from the stacked residual."""
@@ -92,64 +122,31 @@ class MechanismModel:
         return out
 
     def close(self, q0, t=None):
-        """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures."""
-        result = cl.newton(self.constraints, q0, self.free, tol=NEWTON_TOL,
-                           solve=self.newton_solve)
-        if not result.residual_max <= NEWTON_TOL:  # (also a non-finite residual)
-            bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
-                   f"{r:.3g}" for c, r in zip(self.mech.closures,
-                                              self.closure_residuals(result.res), strict=True)
-                   if r > NEWTON_TOL]
-            raise WorkspaceError("the loops cannot be closed: " + "; ".join(
-                bad or [f"locks residual {result.residual_max:.3g}"]), t=t)
-        return result
-
-    def wrench_maps(self, pairs):
-        """Per closure W (6, rows): its loop wrench (A on B, world, at C_B) = W lambda_k."""
-        return [cl.wrench_map(c.kind, fa, fb)
-                for c, (fa, fb) in zip(self.mech.closures, pairs, strict=True)]
-
-    def loop_wrenches(self, lam, pairs):
-        """Loop wrenches (k, 6) from the closure multipliers."""
-        out, k = [], 0
-        for w in self.wrench_maps(pairs):
-            out.append(w @ lam[k:k + w.shape[1]])
-            k += w.shape[1]
-        return np.array(out).reshape(-1, 6)
-
-    def sample(self, q, qd_act, qdd_act, t=None, jac=None, lu=False):
-        """Rates, forces and wrenches at one closed configuration q.
-
-        `jac`: the constraint Jacobian at q if known (Newton's last evaluation). `lu`: the
-        passive block is square and regular (the fast path: one `closed_loop.PassiveLU`
-        serves the rates and the force solve; the singularity measure is left to the
-        caller, who tests a whole trajectory's blocks at once: measure None).
+        """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures.
 
         Returns:
-            (qd, qdd, ForceSolution, joint wrenches (n, 6) engine order, loop wrenches
-            (k, 6), measure) where measure is `closed_loop.singularity_measure`.
+            `closed_loop_batch.NewtonResult` of the one problem (arrays of length 1).
         """
-        if jac is None:
-            _, jac = self.constraints(q)
-        measure = svd = None
-        jp = jac[:, self.free]
-        if not lu:  # one SVD: the measure and both rates
-            svd = np.linalg.svd(jp) if jp.size else None
-            measure = cl.singularity_measure(jp, s=None if svd is None else svd[1])
-            _require_regular(measure, t)
-        try:
-            factor = cl.PassiveLU(jp) if lu else None
-            qd = cl.rates(jac, self.act, self.free, qd_act, lu=factor, svd=svd)
-            pairs = self.frame_pairs(q, qd)
-            qdd = cl.rates(jac, self.act, self.free, qdd_act, bias=self.drift(q, qd, pairs),
-                           lu=factor, svd=svd)
-            sol = cl.solve_forces(self.selection, jac, self.inverse_dynamics(q, qd, qdd),
-                                  lu=factor)
-        except cl.ClosedLoopError as exc:
-            raise WorkspaceError(str(exc), t=t) from None
-        n_loop = sum(self.rows)
-        wrenches = self.joint_wrenches(q, qd, qdd, sol.lam[:n_loop], pairs)
-        return qd, qdd, sol, wrenches, self.loop_wrenches(sol.lam[:n_loop], pairs), measure
+        result = cb.newton(self.evaluate, q0[None], self.free, tol=NEWTON_TOL)
+        if not result.residual_max[0] <= NEWTON_TOL:  # (also a non-finite residual)
+            bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
+                   f"{r:.3g}" for c, r in zip(self.mech.closures,
+                                              self.closure_residuals(result.res[0]),
+                                              strict=True)
+                   if r > NEWTON_TOL]
+            raise WorkspaceError("the loops cannot be closed: " + "; ".join(
+                bad or [f"locks residual {result.residual_max[0]:.3g}"]), t=t)
+        return result
+
+    def loop_part_wrenches(self, q, loops, pos):
+        """Joint wrenches (N, n_joints, 6) of the loop wrenches alone (no motion, no gravity).
+
+        The wrench pass at rest with and without them, subtracted (gravity cancels).
+        """
+        zero = np.zeros_like(q)
+        _, ctx = self.dynamics_pass(q, zero)
+        return (self.wrench_pass(ctx, zero, loops, pos)
+                - self.wrench_pass(ctx, zero, np.zeros_like(loops), pos))
 
 
 def _require_regular(measure, t):
@@ -169,73 +166,112 @@ def _require_regular_along(blocks, t):
             _require_regular(measures[bad[0]], t[bad[0]])
 
 
+def closure_pass(model, traj, fast=True):
+    """The closed configuration of every sample (N, n), its frames, and the fast-path flag.
+
+    Sample 0 by `MechanismModel.close` from the initial configuration (the section-9
+    assembly; then the idle directions and dependent actuators are refused); then blocks of
+    `BLOCK` samples, each started from the extrapolation of the last four solutions
+    (`closed_loop_batch.extrapolate`) and solved together to `NEWTON_TARGET`. A sample a
+    block leaves above `NEWTON_TOL` is redone alone from the previous sample's solution
+    (`close` names the closures if that fails too, after any earlier singular sample).
+    `fast`: where the passive block is square and regular (no redundant rows), Newton steps
+    by LU (else the minimum-norm SVD step).
+
+    Returns:
+        (q, pos, rot, jac, lu): the frames as `frames_batch`'s at q; lu: the fast path holds.
+    """
+    n, t = len(traj.t), traj.t
+    guess = model.q_init.copy()
+    guess[model.act] = traj.q[0]
+    q0 = model.close(guess, t=float(t[0])).q[0]
+    st = structure.structure(model, q0)
+    structure.require_determined(model.mech, st)
+    lu = bool(fast and st.rows == len(model.free) == st.passive_rank)
+    q = np.empty((n, q0.size))
+    frames = (np.empty((n, 2 * model.k, 3)), np.empty((n, 2 * model.k, 3, 3)),
+              np.empty((n, 2 * model.k, 6, q0.size)))
+    at = np.full((n, q0.size), np.nan)  # the configuration each sample's frames are of
+
+    def evaluate(x, which, offset=0):  # fills the frames of the samples offset + which
+        rows = which + offset
+        model.frames_batch(x, frames, rows)
+        at[rows] = x
+        return model.rows_batch(x, *(f[rows] for f in frames), velocity_rows=True)
+
+    q[:1] = cb.newton(evaluate, q0[None], model.free, tol=NEWTON_TARGET, max_iter=3,
+                      lu=lu).q
+    for start in range(1, n, BLOCK):
+        block = slice(start, min(start + BLOCK, n))
+        guess = cb.extrapolate(t[:start], q[:start], t[block])
+        guess[:, model.act] = traj.q[block]
+        res = cb.newton(lambda x, w, s=start: evaluate(x, w, s), guess, model.free,
+                        tol=NEWTON_TARGET, max_iter=8, lu=lu)
+        q[block] = res.q
+        for i in np.flatnonzero(~(res.residual_max <= NEWTON_TOL)) + start:
+            retry = q[i - 1].copy()
+            retry[model.act] = traj.q[i]
+            try:
+                q[i] = model.close(retry, t=float(t[i])).q[0]
+            except WorkspaceError:
+                done = np.arange(i)  # an earlier singular sample is the cause
+                jac = model.rows_batch(q[done], *(f[done] for f in frames))[1]
+                _require_regular_along(jac[:, :, model.free], t)
+                raise
+    stale = np.flatnonzero(~np.all(at == q, axis=1))  # best iterate not the last evaluated
+    if stale.size:
+        model.frames_batch(q[stale], frames, stale)
+    return (q, *frames, lu)
+
+
 def solve_states(model, traj, fast=True):
     """Output table and tree states along a trajectory: (table, q, qd, qdd (N, n)).
 
-    The first sample is assembled by Newton from `initial_configuration` with the actuated
-    joints at the sample (then the idle directions and dependent actuators are refused);
-    each later one starts from the previous sample's second-order prediction. `fast`: where
-    the passive block is square and regular (no redundant rows), Newton steps, rates and the
-    force solve by LU, and the singularity measure of all samples in one batched SVD (a
-    failure at a sample first reports an earlier singular one, as sample order would).
+    `closure_pass`, then over all samples at once: the singularity measure (the first
+    singular sample is refused), the rates (J qd = 0, J qdd + drift = 0 with the actuated
+    rates given), b = M qdd + h, the force solve [S J^T][tau; lambda] = b (minimum norm,
+    consistency gate, unique tau; by LU on the fast path), the loop wrenches and the joint
+    wrenches. Columns: `output_columns`.
     """
-    mech = model.mech
-    order = [model.idx[j.name] for j in mech.joints]
-    n_loop = sum(model.rows)
-    out = np.empty((len(traj.t), len(output_columns(mech))))
-    states = np.empty((3, len(traj.t), len(order)))
-    blocks = None
-    q = qd = qdd = None
-    for i, t in enumerate(traj.t):
-        if q is None:
-            guess = model.q_init.copy()
-        else:
-            dt = t - traj.t[i - 1]
-            guess = q + qd * dt + 0.5 * qdd * dt * dt
-        guess[model.act] = traj.q[i]
-        closed_here = 0
-        try:
-            closed = model.close(guess, t=t)
-            q = closed.q
-            if i == 0:
-                st = structure.structure(model, q)
-                structure.require_determined(mech, st)
-                square = st.rows == len(model.free) == st.passive_rank
-                model.newton_solve = cl.solve_small if fast and square else None
-                if fast and square:
-                    blocks = np.empty((len(traj.t), st.rows, len(model.free)))
-            if blocks is not None:
-                blocks[i] = closed.jac[:, model.free]
-                closed_here = 1
-            qd, qdd, sol, wrenches, loops, _ = model.sample(
-                q, traj.qd[i], traj.qdd[i], t=t, jac=closed.jac, lu=blocks is not None)
-        except WorkspaceError:
-            if blocks is not None:  # an earlier (or this) singular sample is the cause
-                _require_regular_along(blocks[:i + closed_here], traj.t)
-            raise
-        out[i] = np.concatenate([[t], traj.q[i], sol.tau, wrenches[order].ravel(),
-                                 loops.ravel(), sol.lam[n_loop:]])
-        states[:, i] = q, qd, qdd
-    if blocks is not None:
-        _require_regular_along(blocks, traj.t)
-    return out, *states
+    k = model.k
+    q, pos, rot, jac, lu = closure_pass(model, traj, fast)
+    _, j_c = model.rows_batch(q, pos, rot, jac)
+    _require_regular_along(j_c[:, :, model.free], traj.t)
+    try:
+        qd = cb.rates(j_c, model.act, model.free, traj.qd, full_rank=True, lu=lu)
+        acc, ctx = model.dynamics_pass(q, qd)
+        drift = cb.closure_drift(model.kinds, rot[:, :k], jac[:, :k], acc[:, :k],
+                                 rot[:, k:], jac[:, k:], acc[:, k:], qd)
+        drift = np.concatenate([drift, np.zeros((len(traj.t), model.locked.size))], axis=1)
+        qdd = cb.rates(j_c, model.act, model.free, traj.qdd, bias=drift, full_rank=True,
+                       lu=lu)
+        b = model.tree_forces(ctx, qdd)
+        tau, lam = cb.solve_forces(model.selection, j_c, b,
+                                   free=model.free if lu else None)[:2]
+    except cl.ClosedLoopError as exc:
+        raise WorkspaceError(exc.args[0], t=float(traj.t[exc.args[1]])) from None
+    loops = cb.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam[:, :model.n_loop])
+    wrenches = model.wrench_pass(ctx, qdd, loops, pos)
+    n = len(traj.t)
+    table = np.concatenate([traj.t[:, None], traj.q, tau, wrenches.reshape(n, -1),
+                            loops.reshape(n, -1), lam[:, model.n_loop:]], axis=1)
+    return table, q, qd, qdd
 
 
 def indeterminate_columns(model):
     """Output columns that move along the null space of [S J^T] at the assembled pose."""
-    mech = model.mech
+    mech, k = model.mech, model.k
     q = model.close(model.q_init).q
-    pairs = model.frame_pairs(q)
-    _, jac = model.constraints(q, pairs)
-    sol = cl.solve_forces(model.selection, jac, np.zeros(len(q)))
+    pos, rot, jac = model.frames_batch(q)
+    _, j = model.rows_batch(q, pos, rot, jac)
+    null = cb.solve_forces(model.selection, j, np.zeros(q.shape))[2][0]
     cols = output_columns(mech)
-    n_loop = sum(model.rows)
-    order = [model.idx[j.name] for j in mech.joints]
     prefix = 1 + 2 * len(mech.actuated)
     bad = set()
-    for v in sol.null_lam.T:
-        wrenches = model.joint_wrenches(q, None, None, v[:n_loop], pairs, with_motion=False)
-        moved = np.concatenate([wrenches[order].ravel(),
-                                model.loop_wrenches(v[:n_loop], pairs).ravel(), v[n_loop:]])
+    for v in null.T:
+        lam = v[None, :model.n_loop]
+        loops = cb.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam)
+        wrenches = model.loop_part_wrenches(q, loops, pos)
+        moved = np.concatenate([wrenches[0].ravel(), loops[0].ravel(), v[model.n_loop:]])
         bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(moved) > 1e-8)}
     return bad

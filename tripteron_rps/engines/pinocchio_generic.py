@@ -2,14 +2,16 @@
 
 The tree is built from the URDF text (`pin.buildModelFromXML`, root link fixed to the world);
 each closure frame C_A, C_B becomes an operational frame on the joint that moves its body.
-`generic.MechanismModel` does the rest (Newton, continuation, rates, the [S J^T] solve); this
-module supplies the engine's three parts:
+`generic.MechanismModel` does the rest, batched over the samples (Newton, continuation,
+rates, the [S J^T] solve); this module supplies the engine's parts (`generic`'s hooks):
 
-* the closure frames' poses, Jacobians (LOCAL_WORLD_ALIGNED) and classical accelerations;
-* b = M qdd + h (`rnea`);
-* the joint wrenches: the multipliers applied as external wrenches (closure k: W lambda_k on
-  B's body at C_B's origin, its opposite on A's body) in a second `rnea`, whose `data.f[i]`
-  is the wrench of the parent on joint i's child (rotated to world axes, joint origin).
+* the closure frames' poses, Jacobians (LOCAL_WORLD_ALIGNED) and classical accelerations,
+  filled per sample into (N, ...) arrays;
+* b = M qdd + h (`rnea`, per sample; its joint forces ``data.f`` kept);
+* the joint wrenches: rnea's ``data.f[i]`` (the wrench of the parent on joint i's child
+  from motion and gravity, rotated to world axes, about the joint origin) minus the loop
+  wrenches acting on joint i's subtree (closure k: W lambda_k on B's body at C_B's origin,
+  its opposite on A's body), batched.
 """
 
 from __future__ import annotations
@@ -19,7 +21,7 @@ import re
 import numpy as np
 import pinocchio as pin
 
-from .. import closed_loop as cl
+from .. import closed_loop_batch as cb
 from ..errors import InputError
 from ..mechanism.description import effective_gravity
 from . import generic
@@ -43,7 +45,7 @@ class PinocchioMechanism(generic.MechanismModel):
 
     Attributes:
         model, data: Pinocchio model (coordinates in Pinocchio order) and its data.
-        frames: Per closure (frame id of C_A, frame id of C_B), named ``loop<k>_A/B``.
+        loop_frames: Per closure (frame id of C_A, frame id of C_B), named ``loop<k>_A/B``.
         (and those of `generic.MechanismModel`)
     """
 
@@ -60,7 +62,7 @@ class PinocchioMechanism(generic.MechanismModel):
             raise InputError("Pinocchio's joints differ from the URDF's moving joints",
                              file=mech.urdf_path)
         super().__init__(mech, {n: m.idx_vs[m.getJointId(n)] for n in names})
-        self.frames = []
+        self.loop_frames = []
         for c in mech.closures:
             pair = []
             for link, placement, tag in ((c.link_a, c.placement_a, "A"),
@@ -69,90 +71,92 @@ class PinocchioMechanism(generic.MechanismModel):
                 pose = body.placement * pin.SE3(placement[:3, :3].copy(), placement[:3, 3])
                 pair.append(m.addFrame(pin.Frame(f"loop{c.index}_{tag}", body.parentJoint,
                                                  pose, pin.FrameType.OP_FRAME)))
-            self.frames.append(tuple(pair))
+            self.loop_frames.append(tuple(pair))
         self.data = m.createData()
-        # per closure the joints moving its A and B frames (0: the world); the velocity index
-        # of each joint 1..njoints-1; _subtree[i - 1, k] = (joint i supports B's joint) -
-        # (joint i supports A's joint): the sign closure k's wrench enters joint i's subtree
-        ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.frames]
-        self._vs = np.array([m.idx_vs[i] for i in range(1, m.njoints)], dtype=int)
+        # per closure the joints moving its A and B frames (0: the world);
+        # _subtree[i - 1, c] = (joint i supports B's joint) - (joint i supports A's joint):
+        # the sign closure c's wrench enters joint i's subtree
+        ends = [tuple(m.frames[f].parentJoint for f in pair) for pair in self.loop_frames]
         self._subtree = np.zeros((m.njoints - 1, len(ends)))
         for k, (ja, jb) in enumerate(ends):
             for j, sign in ((jb, 1.0), (ja, -1.0)):
                 for i in (i for i in m.supports[j] if i):
                     self._subtree[i - 1, k] += sign
-        self._frame_ids = [f for pair in self.frames for f in pair]
+        self._frame_ids = [a for a, _ in self.loop_frames] + [b for _, b in self.loop_frames]
+        self._joint_rows = np.array([m.getJointId(j.name) - 1 for j in mech.joints], dtype=int)
+        nf = len(self._frame_ids)
+        self._pose, self._jac = np.zeros((nf, 4, 4)), np.zeros((nf, 6, m.nv))
+        self._pos, self._rot = self._pose[:, :3, 3], self._pose[:, :3, :3]  # views
         self._zero = np.zeros(m.nv)
-        self._rnea_at = None  # (q, qd, qdd) of the last rnea (what data.f holds)
-        self._frames_at = None  # (q, frames) of the last frame_pairs
 
-    # -- kinematics ------------------------------------------------------------------------
-    def frame_pairs(self, q, qd=None):
-        """(Frame A, Frame B) per closure at q (with classical accelerations at qdd = 0).
+    # -- the hooks of generic.MechanismModel ----------------------------------------------
+    def frames(self, q):
+        """Closure frames at q: origins (2k, 3) [m], axes (2k, 3, 3), Jacobians (2k, 6, n).
 
-        Poses and Jacobians at the q of the previous call are reused (Newton's last
-        evaluation is the drift's configuration): then only the accelerations are computed.
+        Jacobians LOCAL_WORLD_ALIGNED: [v; omega] of the frame origin, world axes; the arrays
+        are reused buffers.
         """
         m, d = self.model, self.data
-        lwa = pin.LOCAL_WORLD_ALIGNED
-        if qd is not None:  # velocities and classical accelerations at qdd = 0
-            pin.forwardKinematics(m, d, q, qd, self._zero)
-        last = self._frames_at
-        if last is not None and np.array_equal(last[0], q):
-            frames = last[1]
-        else:
-            pin.computeJointJacobians(m, d, q)  # (also the placements)
-            pin.updateFramePlacements(m, d)
-            oMf, frames = d.oMf, []
-            for fid in self._frame_ids:
-                pose = oMf[fid].homogeneous
-                frames.append(cl.Frame(pose[:3, :3], pose[:3, 3],
-                                       pin.getFrameJacobian(m, d, fid, lwa)))
-            self._frames_at = (q.copy(), frames)
-        if qd is not None:
-            frames = [f._replace(acc=pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector)
-                      for f, fid in zip(frames, self._frame_ids, strict=True)]
-        return list(zip(frames[::2], frames[1::2], strict=True))
+        pin.computeJointJacobians(m, d, q)  # (also the joint placements)
+        pin.updateFramePlacements(m, d)
+        oMf, lwa = d.oMf, pin.LOCAL_WORLD_ALIGNED
+        for i, fid in enumerate(self._frame_ids):
+            self._pose[i] = oMf[fid].homogeneous
+            self._jac[i] = pin.getFrameJacobian(m, d, fid, lwa)
+        return self._pos, self._rot, self._jac
 
-    # -- dynamics ---------------------------------------------------------------------------
-    def inverse_dynamics(self, q, qd, qdd):
-        """The generalized forces M qdd + h (rnea, gravity included), shape (n,)."""
-        tau = pin.rnea(self.model, self.data, q, qd, qdd).copy()
-        self._rnea_at = np.concatenate([q, qd, qdd])  # what data.f now holds
-        return tau
+    def dynamics_pass(self, q, qd):
+        """The frames' classical accelerations at qdd = 0 (N, 2k, 6) (`forwardKinematics`).
 
-    def joint_wrenches(self, q, qd, qdd, lam, pairs, with_motion=True):
-        """Parent-on-child wrench of every joint (Pinocchio order), world axes, (n, 6).
+        ctx keeps the joint placements (N, n_joints, 4, 4) for `wrench_pass`.
+        """
+        m, d, lwa = self.model, self.data, pin.LOCAL_WORLD_ALIGNED
+        acc = np.empty((len(q), len(self._frame_ids), 6))
+        pose = np.empty((len(q), m.njoints - 1, 4, 4))
+        for i in range(len(q)):  # (tolist: one call per element instead of two)
+            pin.forwardKinematics(m, d, q[i], qd[i], self._zero)
+            pose[i] = [p.homogeneous for p in d.oMi.tolist()[1:]]
+            for r, fid in enumerate(self._frame_ids):
+                acc[i, r] = pin.getFrameClassicalAcceleration(m, d, fid, lwa).vector
+        return acc, {"q": q, "qd": qd, "rot": pose[..., :3, :3], "org": pose[..., :3, 3]}
 
-        `lam`: multipliers of the closure rows; closure k's wrench W lambda_k acts on B's body
-        at C_B's origin and its opposite on A's body. The joint wrench is linear in the
-        external forces, so it is rnea's `data.f[i]` (motion and gravity, rotated to world
-        axes) minus the loop wrenches acting on joint i's subtree (moved to its origin); the
-        rnea of `inverse_dynamics` at the same state is reused.
+    def tree_forces(self, ctx, qdd):
+        """The generalized forces M qdd + h by `rnea` (gravity included), (N, n).
+
+        ctx keeps rnea's joint forces ``data.f`` (local axes, about each joint origin) for
+        `wrench_pass`.
         """
         m, d = self.model, self.data
-        if with_motion:
-            if self._rnea_at is None or \
-                    not np.array_equal(self._rnea_at, np.concatenate([q, qd, qdd])):
-                self.inverse_dynamics(q, qd, qdd)
-        else:  # placements only: the multipliers' part alone
-            pin.forwardKinematics(m, d, q)
-            self._rnea_at = None
-        oMi, f = d.oMi, d.f
-        pose = np.array([oMi[i].homogeneous for i in range(1, m.njoints)])
-        out = np.zeros((m.njoints - 1, 6))
-        if with_motion:
-            force = np.array([f[i].vector for i in range(1, m.njoints)]).reshape(-1, 2, 3)
-            out[:] = np.einsum("nij,nkj->nki", pose[:, :3, :3], force).reshape(-1, 6)
-        if pairs:
-            loops = self.loop_wrenches(lam, pairs)
-            loops[:, 3:] += cl.cross(np.array([fb.pos for _, fb in pairs]), loops[:, :3])
-            sub = np.dot(self._subtree, loops)  # world origin, per joint's subtree
-            out[:, :3] -= sub[:, :3]
-            out[:, 3:] -= sub[:, 3:] - cl.cross(pose[:, :3, 3], sub[:, :3])
-        result = np.empty_like(out)
-        result[self._vs] = out
-        return result
+        q, qd = ctx["q"], ctx["qd"]
+        b = np.empty((len(q), m.nv))
+        force = np.empty((len(q), m.njoints - 1, 6))
+        for i in range(len(q)):
+            b[i] = pin.rnea(m, d, q[i], qd[i], qdd[i])
+            force[i] = [f.vector for f in d.f.tolist()[1:]]
+        ctx.update(qdd=qdd, force=force)
+        return b
+
+    def wrench_pass(self, ctx, qdd, loops, pos):
+        """Parent-on-child wrench of every joint, world axes, at its origin, (N, n_joints, 6).
+
+        Rows in ``mech.joints`` order.
+
+        The joint wrench is linear in the external forces, so it is rnea's ``data.f[i]``
+        (motion and gravity, rotated to world axes) minus the loop wrenches acting on joint
+        i's subtree (moved to its origin); the rnea of `tree_forces` is reused.
+        """
+        if ctx.get("qdd") is None or not np.array_equal(ctx["qdd"], qdd):
+            self.tree_forces(ctx, qdd)
+        rot, org = ctx["rot"], ctx["org"]
+        force = ctx["force"].reshape(rot.shape[:2] + (2, 3))
+        out = np.einsum("njab,njkb->njka", rot, force).reshape(rot.shape[:2] + (6,))
+        if self.k:
+            world = loops.copy()  # moments about the world origin
+            world[..., 3:] += cb.cross(pos[:, self.k:], loops[..., :3])
+            sub = np.einsum("jc,ncx->njx", self._subtree, world)  # per joint's subtree
+            out[..., :3] -= sub[..., :3]
+            out[..., 3:] -= sub[..., 3:] - cb.cross(org, sub[..., :3])
+        return out[:, self._joint_rows]
 
 
 def solve_states(mech, traj, fast=True):
