@@ -1,4 +1,7 @@
-"""`tripteron_rps.closed_loop_batch` equals a loop of the per-sample `closed_loop` functions.
+"""The batched core `tripteron_rps.closed_loop` equals a loop of per-sample reference forms.
+
+The reference (tests/closed_loop_per_sample.py) writes each formula for one sample with
+float arithmetic and its own log map and SVD step.
 
 Random frames (seeded): rotations from random rotation vectors, including angles near a half
 turn (the log map's hard case) and near zero; Jacobians, accelerations and rates random.
@@ -9,12 +12,12 @@ half turn.
 
 from __future__ import annotations
 
+import closed_loop_per_sample as cl
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tripteron_rps import closed_loop as cl
-from tripteron_rps import closed_loop_batch as cb
+from tripteron_rps import closed_loop as cb
 
 TOL = 1e-12
 KINDS = ("3d", "6d", "revolute", "universal", "6d")

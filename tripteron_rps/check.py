@@ -67,13 +67,14 @@ def check(path_or_name, out, err):
         role = ("actuated" if j.name in mech.actuated else
                 "locked" if j.name in mech.locked else "passive")
         p(f"  {j.name:32s} {j.type:10s} {j.parent} -> {j.child}  ({role})")
-    result = cl.newton(pm.constraints, pm.q_init, pm.free, tol=NEWTON_TOL)
+    result = cl.newton(pm.evaluate, pm.q_init[None], pm.free, tol=NEWTON_TOL)
+    q, res = result.q[0], result.res[0]
     p(f"closures ({len(mech.closures)}), residual at the assembled pose "
-      f"(Newton from initial_configuration, {result.iterations} steps):")
+      f"(Newton from initial_configuration, {int(result.iterations[0])} steps):")
     k = 0
     for c, n in zip(mech.closures, pm.rows, strict=True):
-        pos = float(np.abs(result.res[k:k + 3]).max())
-        ang = float(np.abs(result.res[k + 3:k + n]).max()) if n > 3 else 0.0
+        pos = float(np.abs(res[k:k + 3]).max())
+        ang = float(np.abs(res[k + 3:k + n]).max()) if n > 3 else 0.0
         k += n
         ok = max(pos, ang) <= NEWTON_TOL
         p(f"  loop{c.index} {c.kind:9s} {c.frame_a} ({c.link_a}) -> {c.frame_b} ({c.link_b}): "
@@ -83,7 +84,7 @@ def check(path_or_name, out, err):
                           f"closed from initial_configuration: residual {_fmt(pos)} m, "
                           f"{_fmt(ang)} rad (check the frames and the closure kind, or give a "
                           "better initial_configuration)")
-    lock_res = result.res[k:]
+    lock_res = res[k:]
     if lock_res.size and np.abs(lock_res).max() > NEWTON_TOL:
         errors.append(f"the locks cannot be held: residual {_fmt(np.abs(lock_res).max())}")
     if errors:  # the structure of an unassembled pose means nothing
@@ -92,7 +93,7 @@ def check(path_or_name, out, err):
             print(f"error: {mech.yaml_path}: {e}", file=err)
         p("not usable: the loops do not close")
         return 2
-    st = structure.structure(pm, result.q)
+    st = structure.structure(pm, q)
     n_loop = sum(pm.rows)
     p(f"constraint rows: {st.rows} ({n_loop} closure, {len(mech.locked)} lock), rank {st.rank}"
       + (f" ({st.rows - st.rank} redundant: loop wrenches not unique)"
@@ -112,7 +113,7 @@ def check(path_or_name, out, err):
                       "unique (an actuator moves no independent direction)")
     p(f"cond [S J^T] = {_fmt(st.cond)}; passive block s_min/s_max = {_fmt(st.measure)}")
     p("assembled configuration (yaml, for initial_configuration):")
-    _snippet(pm, result.q, p)
+    _snippet(pm, q, p)
     for e in errors:
         print(f"error: {mech.yaml_path}: {e}", file=err)
     p("usable" if not errors else f"not usable: {len(errors)} error(s)")

@@ -1,8 +1,13 @@
-"""Engine-independent closed-loop core for any mechanism of section 9 (numpy only).
+"""The one closed-loop core for any mechanism of section 9 (numpy only, batched).
 
-An engine supplies, per closure, the world pose and frame Jacobian of C_A and C_B (rows
-[linear velocity of the frame origin; angular velocity], world axes) and their classical
-accelerations at qdd = 0; this module turns them into loop-closure rows and solves the rest:
+Every function works over a leading sample axis (one sample is a batch of 1) with a fixed
+number of numpy calls, so an engine's per-sample cost is its own kinematics, not Python
+overhead. An engine supplies, per closure, the world pose and frame Jacobian of C_A and C_B
+(rows [linear velocity of the frame origin; angular velocity], world axes) and their
+classical accelerations at qdd = 0, as stacked arrays: N samples, k closures, n coordinates,
+``pos (N, k, 3)``, ``rot (N, k, 3, 3)`` (axes as columns), ``jac (N, k, 6, n)``,
+``acc (N, k, 6)``, for C_A and for C_B. This module turns them into loop-closure rows and
+solves the rest:
 
 * closure residual c(q), velocity rows J (c' = J qd) and drift (c'' = J qdd + drift), by kind
   (world axes; R_A, R_B the frame axes, x/y/z their columns, omega, alpha angular velocity and
@@ -21,18 +26,20 @@ accelerations at qdd = 0; this module turns them into loop-closure rows and solv
 
   The angular residuals are rotation vectors (log map), zero only when the frames agree:
   the dot products y_A.z_B, z_A.x_B, x_A.y_B also vanish at the three half-turn flips.
-* locks q_j = q_j0 as rows e_j (their multiplier is the lock's generalized force);
-* one rank-robust minimum-norm step (`min_norm`, SVD), used by the one Newton (`newton`),
-  the rates (`rates`) and the force solve (`solve_forces`: [S J^T][tau; lambda] = M qdd + h,
-  with a consistency gate, the uniqueness of tau and the indeterminate multipliers);
+* the one rank-robust minimum-norm step (`solvers.min_norm`, SVD per sample), used by the
+  one Newton (`newton`, with its continuation predictor `extrapolate`), the rates (`rates`)
+  and the force solve (`solve_forces`: [S J^T][tau; lambda] = M qdd + h, with a consistency
+  gate, the uniqueness of tau and the indeterminate multipliers);
 * idle directions (null space of the passive block with the actuators locked) and one
   singularity measure (the passive block's smallest singular value over its largest).
+
+Errors name the first bad sample: `ClosedLoopError` (message, sample index in ``.args[1]``).
+The per-sample forms of these formulas are kept in tests/closed_loop_per_sample.py as an
+independent reference (tests/test_closed_loop_batch.py).
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -42,7 +49,6 @@ from .solvers import (  # noqa: F401  (re-exported: the core's linear algebra)
     RANK_RTOL,
     ClosedLoopError,
     MinNorm,
-    PassiveLU,
     min_norm,
     solve_small,
 )
@@ -53,240 +59,378 @@ ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
 SINGULAR_RTOL = 1e-7
 
 
-class Frame(NamedTuple):
-    """One closure frame at one sample (world axes; a named tuple: cheap to create).
-
-    Attributes:
-        rot: Frame axes in world (columns), shape (3, 3).
-        pos: Frame origin [m], shape (3,).
-        jac: Rows [v; omega] of the origin's velocity per unit qd, shape (6, n).
-        acc: Classical acceleration [a; alpha] of the origin at qdd = 0, shape (6,) or None.
-    """
-
-    rot: np.ndarray
-    pos: np.ndarray
-    jac: np.ndarray
-    acc: np.ndarray | None = None
-
-
-_NEXT, _PREV = np.array([1, 2, 0]), np.array([2, 0, 1])
-
-
 def cross(a, b):
-    """Cross product a x b of 3-vectors, shape (..., 3) (np.cross costs ~20 us on small ones)."""
-    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-    if a.ndim == b.ndim == 1:  # one pair: float arithmetic
-        (a0, a1, a2), (b0, b1, b2) = a.tolist(), b.tolist()
-        return np.array([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0])
-    return a[..., _NEXT] * b[..., _PREV] - a[..., _PREV] * b[..., _NEXT]
+    """Cross product over the last axis (np.cross is slow on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def rotvec(rot):
+    """Rotation vectors log(R) of rotation matrices (..., 3, 3) -> (..., 3) [rad].
+
+    Shepperd's quaternion extraction (the largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2 first: no
+    loss near a half turn), w >= 0, then theta = 2 atan2(|v|, w) along v / |v| (2 v / w near
+    zero). When w is the largest everywhere (rotations under 2 pi / 3: closed or nearly
+    closed loops) only that case is computed.
+    """
+    r = rot
+    tr = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
+    cand = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
+    big = np.argmax(cand, axis=-1)
+    d21, d02, d10 = (r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
+                     r[..., 1, 0] - r[..., 0, 1])
+    if np.all(big == 0):
+        s = np.sqrt(1.0 + tr)  # = 2 w
+        q = np.stack([s, d21 / s, d02 / s, d10 / s], axis=-1)
+    else:
+        s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cand, big[..., None],
+                                                              -1)[..., 0] - tr, 0.0))
+        s21, s02, s10 = (r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0],
+                         r[..., 1, 0] + r[..., 0, 1])
+        q = np.empty(r.shape[:-2] + (4,))  # (w, x, y, z) up to a positive factor
+        cases = [(s, d21 / s, d02 / s, d10 / s), (d21 / s, s, s10 / s, s02 / s),
+                 (d02 / s, s10 / s, s, s21 / s), (d10 / s, s02 / s, s21 / s, s)]
+        for case, values in enumerate(cases):
+            mask = big == case
+            if np.any(mask):
+                q[mask] = np.stack([v[mask] for v in values], axis=-1)
+        q *= np.where(q[..., :1] < 0.0, -1.0, 1.0)
+    q /= np.linalg.norm(q, axis=-1, keepdims=True)
+    v = q[..., 1:]
+    nv = np.sqrt(np.sum(v * v, axis=-1))
+    w = q[..., 0]
+    small = nv < 1e-8  # theta / |v| = 2 atan2(|v|, w) / |v| = 2 / w (1 + O(|v|^2))
+    scale = np.where(small, 2.0 / np.where(small, w, 1.0),
+                     2.0 * np.arctan2(nv, w) / np.where(small, 1.0, nv))
+    return v * scale[..., None]
 
 
 def _skew(v):
-    x, y, z = v.tolist()
-    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    z = np.zeros(v.shape[:-1])
+    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
+                     np.stack([v[..., 2], z, -v[..., 0]], -1),
+                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
 
 
 def _jlog_inv(r):
-    """Inverse right Jacobian of SO(3) at rotation vector r: d log(R)/dt = J^-1 omega_local.
+    """Inverse right Jacobian of SO(3) at rotation vectors r (..., 3): d log(R)/dt = J^-1 omega.
 
-    J^-1 = I + K/2 + g(th) K^2, K = [r]x, K^2 = r r^T - th^2 I (float arithmetic: this runs
-    per closure and Newton step).
+    J^-1 = I + K/2 + g(th) K^2, K = [r]x, g = 1/th^2 - (1 + cos th) / (2 th sin th).
     """
-    x, y, z = r.tolist()
-    th2 = x * x + y * y + z * z
-    th = math.sqrt(th2)
-    g = 1.0 / 12.0 if th < 1e-6 else \
-        1.0 / th2 - (1.0 + math.cos(th)) / (2.0 * th * math.sin(th))
-    d = 1.0 - g * th2
-    return np.array([[d + g * x * x, g * x * y - 0.5 * z, g * x * z + 0.5 * y],
-                     [g * x * y + 0.5 * z, d + g * y * y, g * y * z - 0.5 * x],
-                     [g * x * z - 0.5 * y, g * y * z + 0.5 * x, d + g * z * z]])
-
-
-def log3(rot):
-    """Rotation vector r of a rotation matrix (|r| in [0, pi], exp([r]x) = rot)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = rot.tolist()
-    vx, vy, vz = 0.5 * (r21 - r12), 0.5 * (r02 - r20), 0.5 * (r10 - r01)
-    s = math.sqrt(vx * vx + vy * vy + vz * vz)
-    c = 0.5 * (r00 + r11 + r22 - 1.0)
-    angle = math.atan2(s, c)
-    if c > -0.99:  # away from the half turn: r = angle v / sin(angle) (-> v at angle -> 0)
-        f = angle / s if s > 1e-300 else 1.0
-        return np.array([vx * f, vy * f, vz * f])
-    v = np.array([vx, vy, vz])
-    b = 0.5 * (rot + rot.T) - c * np.eye(3)  # = (1 - c) a a^T for the unit axis a
-    i = int(np.argmax(np.diag(b)))
-    axis = b[:, i] / math.sqrt(b[i, i] * (1.0 - c))
-    if axis @ v < 0:
-        axis = -axis
-    return angle * axis
+    th = np.linalg.norm(r, axis=-1)
+    k = _skew(r)
+    kk = k @ k
+    small = th < 1e-6
+    safe = np.where(small, 1.0, th)
+    coef = np.where(small, 1.0 / 12.0,
+                    1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
+    return np.eye(3) + 0.5 * k + coef[..., None, None] * kk
 
 
 def _z_to_w(w):
-    """Rotation vector (x, y components) of the shortest rotation taking e_z to unit w."""
-    axis = np.array([-w[1], w[0]])  # (e_z x w)_{x,y}
-    s = math.hypot(axis[0], axis[1])
-    angle = math.atan2(s, w[2])
-    if s < 1e-12 and w[2] < 0.0:  # w = -e_z: a half turn about any normal axis (x here)
-        return np.array([angle, 0.0])
-    return axis * (angle / s if s > 1e-12 else 1.0)
+    """Rotation vectors (x, y components) of the shortest rotations taking e_z to w, (..., 2).
 
-
-def closure_rows(kind, fa, fb):
-    """Residual c and rows J of one closure (module table).
-
-    Returns:
-        (c (rows,), J (rows, n)); for ``6d`` J is the exact derivative of c, for the other
-        kinds J is the velocity row (equal to dc/dq where the closure holds).
+    w: unit vectors (..., 3); w = -e_z: a half turn about x.
     """
-    dj = fb.jac - fa.jac
-    c = [fb.pos - fa.pos]
-    rows = [dj[:3]]
-    if kind == "6d":
-        r = log3(fa.rot.T @ fb.rot)
-        c_ang = fa.rot @ r
-        c.append(c_ang)  # d/dt (R_A r) = omega_A x R_A r + R_A Jr^-1(r) R_B^T (om_B - om_A)
-        rows.append(fa.rot @ _jlog_inv(r) @ fb.rot.T @ dj[3:] - _skew(c_ang) @ fa.jac[3:])
-    elif kind == "revolute":
-        c.append(_z_to_w(fa.rot.T @ fb.rot[:, 2]))
-        rows.append(fa.rot[:, :2].T @ dj[3:])
-    elif kind == "universal":
-        c.append([fa.rot[:, 0] @ fb.rot[:, 1]])
-        rows.append(cross(fb.rot[:, 1], fa.rot[:, 0])[None] @ dj[3:])
-    return np.concatenate(c), np.concatenate(rows)
+    axis = np.stack([-w[..., 1], w[..., 0]], -1)
+    s = np.hypot(axis[..., 0], axis[..., 1])
+    angle = np.arctan2(s, w[..., 2])
+    out = axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
+    flipped = (s < 1e-12) & (w[..., 2] < 0.0)  # w = -e_z: a half turn about x
+    if np.any(flipped):
+        out[flipped] = np.stack([angle[flipped], np.zeros(np.count_nonzero(flipped))], -1)
+    return out
 
 
-_CONSTANT_MAPS = {"3d": np.eye(6, 3), "6d": np.eye(6)}
-for _w in _CONSTANT_MAPS.values():
-    _w.flags.writeable = False
+def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
+    """Residuals c (N, m) and rows J (N, m, n) of every closure (module table), stacked.
 
+    For ``6d`` J is the exact derivative of c: d/dt (R_A r) = omega_A x R_A r + R_A
+    Jr^-1(r) R_B^T (om_B - om_A); for the other kinds J is the velocity row (dc/dq where the
+    closure holds).
 
-def closure_drift(kind, fa, fb, qd):
-    """Drift d of one closure's velocity rows: d/dt (J qd) = J qdd + d (needs `Frame.acc`).
-
-    The velocity rows are the table's (``6d``: V_B - V_A, which equals `closure_rows`' exact
-    Jacobian where the closure holds).
+    With ``velocity_rows`` a 6d closure's J is its velocity rows [v_B - v_A; omega_B -
+    omega_A], as every other kind's: dc/dq where the closure holds (c = 0), a cheaper
+    Jacobian for Newton's intermediate steps (the root and the rates are unchanged).
     """
-    if kind in _CONSTANT_MAPS:  # 3d, 6d: the classical accelerations' difference
-        return fb.acc[:ROWS[kind]] - fa.acc[:ROWS[kind]]
-    d = [fb.acc[:3] - fa.acc[:3]]
-    dw = fb.acc[3:] - fa.acc[3:]  # alpha_B - alpha_A at qdd = 0
-    om_a, om_b = fa.jac[3:] @ qd, fb.jac[3:] @ qd
-    if kind == "revolute":  # d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B - om_A)
-        u = fa.rot[:, :2].T
-        d.append(u @ dw + cross(om_a, u) @ (om_b - om_a))
-    elif kind == "universal":  # m = y_B x x_A
-        x_a, y_b = fa.rot[:, 0], fb.rot[:, 1]
-        m_dot = cross(cross(om_b, y_b), x_a) + cross(y_b, cross(om_a, x_a))
-        d.append([cross(y_b, x_a) @ dw + m_dot @ (om_b - om_a)])
-    return np.concatenate(d)
+    dj = jb - ja
+    six = [i for i, kind in enumerate(kinds) if kind == "6d"]
+    if six:  # every weld at once (the log map is the costly part)
+        r_a, r_b = ra[:, six], rb[:, six]
+        r = rotvec(np.swapaxes(r_a, -1, -2) @ r_b)
+        ang = np.einsum("nkij,nkj->nki", r_a, r)
+        if not velocity_rows:
+            jang = (r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dj[:, six, 3:]
+                    - _skew(ang) @ ja[:, six, 3:])
+    cs, js = [], []
+    for i, kind in enumerate(kinds):
+        cs.append(pb[:, i] - pa[:, i])
+        js.append(dj[:, i, :3])
+        r_a, r_b, dw = ra[:, i], rb[:, i], dj[:, i, 3:]
+        if kind == "6d":
+            w = six.index(i)
+            cs.append(ang[:, w])
+            js.append(dw if velocity_rows else jang[:, w])
+        elif kind == "revolute":
+            cs.append(_z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
+            js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
+        elif kind == "universal":
+            cs.append(np.einsum("ni,ni->n", r_a[:, :, 0], r_b[:, :, 1])[:, None])
+            js.append(cross(r_b[:, :, 1], r_a[:, :, 0])[:, None] @ dw)
+    if not kinds:  # no closure: no rows
+        return np.zeros((len(ja), 0)), np.zeros((len(ja), 0, ja.shape[-1]))
+    return np.concatenate(cs, axis=1), np.concatenate(js, axis=1)
 
 
-def wrench_map(kind, fa, fb):
-    """W (6, rows): the wrench of A's body on B's body, world, about C_B's origin, = W lambda.
+def closure_drift(kinds, ra, ja, aa, rb, jb, ab, qd):
+    """Drift (N, m) of every closure's velocity rows: d/dt (J qd) = J qdd + drift.
+
+    From the classical accelerations at qdd = 0 (``aa``, ``ab``); the velocity rows are the
+    module table's (``6d``: V_B - V_A, equal to `closure_rows`' exact Jacobian where the
+    closure holds). Revolute: d/dt (u . (om_B - om_A)) = u . dw + (om_A x u) . (om_B -
+    om_A); universal: m = y_B x x_A, m' = (om_B x y_B) x x_A + y_B x (om_A x x_A).
+    """
+    out = []
+    om_a = np.einsum("nkij,nj->nki", ja[:, :, 3:], qd)
+    om_b = np.einsum("nkij,nj->nki", jb[:, :, 3:], qd)
+    for i, kind in enumerate(kinds):
+        out.append(ab[:, i, :3] - aa[:, i, :3])
+        dw = ab[:, i, 3:] - aa[:, i, 3:]
+        oa, ob = om_a[:, i], om_b[:, i]
+        if kind == "6d":
+            out.append(dw)
+        elif kind == "revolute":
+            u = np.swapaxes(ra[:, i, :, :2], -1, -2)  # (N, 2, 3)
+            out.append(np.einsum("npi,ni->np", u, dw)
+                       + np.einsum("npi,ni->np", cross(oa[:, None], u), ob - oa))
+        elif kind == "universal":
+            x_a, y_b = ra[:, i, :, 0], rb[:, i, :, 1]
+            m_dot = cross(cross(ob, y_b), x_a) + cross(y_b, cross(oa, x_a))
+            out.append((np.einsum("ni,ni->n", cross(y_b, x_a), dw)
+                        + np.einsum("ni,ni->n", m_dot, ob - oa))[:, None])
+    return np.concatenate(out, axis=1) if out else np.zeros((len(qd), 0))
+
+
+def loop_wrenches(kinds, ra, rb, lam):
+    """Loop wrenches (N, k, 6), A on B about C_B's origin, from the multipliers (N, m).
 
     The multiplier lambda of the velocity rows J = [rows of (V_B - V_A)] is the generalized
-    force J^T lambda: a wrench W lambda on B at C_B and its opposite on A (coincident origins).
-    ``3d`` and ``6d`` maps are constant (shared read-only arrays).
+    force J^T lambda: a wrench W lambda on B at C_B and its opposite on A (coincident
+    origins), W = [I 0; 0 the angular rows' axes].
     """
-    if kind in _CONSTANT_MAPS:
-        return _CONSTANT_MAPS[kind]
-    w = np.zeros((6, ROWS[kind]))
-    w[:3, :3] = np.eye(3)
-    if kind == "revolute":
-        w[3:, 3:] = fa.rot[:, :2]
-    elif kind == "universal":
-        w[3:, 3] = cross(fb.rot[:, 1], fa.rot[:, 0])
-    return w
+    n = lam.shape[0]
+    out = np.zeros((n, len(kinds), 6))
+    start = 0
+    for i, kind in enumerate(kinds):
+        lk = lam[:, start:start + ROWS[kind]]
+        start += ROWS[kind]
+        out[:, i, :3] = lk[:, :3]
+        if kind == "6d":
+            out[:, i, 3:] = lk[:, 3:]
+        elif kind == "revolute":
+            out[:, i, 3:] = np.einsum("nij,nj->ni", ra[:, i, :, :2], lk[:, 3:])
+        elif kind == "universal":
+            out[:, i, 3:] = cross(rb[:, i, :, 1], ra[:, i, :, 0]) * lk[:, 3:]
+    return out
 
 
-@dataclass
-class NewtonResult:
-    """Outcome of `newton`: q, max |c|, iterations, and (c, J) at q."""
+def rates(jac, active, free, rate_active, bias=None, *, full_rank=False, lu=True):
+    """Rates x (N, n) with x[:, active] given and J x + bias = 0 (min-norm over `free`).
+
+    Velocity: ``rates(J, a, p, qd_a)``; acceleration: ``rates(J, a, p, qdd_a, bias=drift)``.
+
+    ``full_rank=True``: the caller has checked that the free block has full column rank in
+    every sample (e.g. by the singularity measure), so its rank is not decided again (a
+    square block is then solved by LU, unless ``lu=False``: the SVD).
+
+    Raises:
+        ClosedLoopError: (message, sample index in ``.args[1]``) at the first sample whose
+            rows disagree (no consistent solution) or whose free block has a null space
+            (the motion is not determined by the actuators).
+    """
+    n = jac.shape[0]
+    x = np.zeros((n, jac.shape[2]))
+    x[:, active] = rate_active
+    rhs = -np.einsum("nmi,ni->nm", jac[:, :, active], rate_active)
+    if bias is not None:
+        rhs = rhs - bias
+    sol = min_norm(jac[:, :, free], rhs, rank_needed=not full_rank, lu=lu)
+    rank, residual, scale = sol.rank, sol.residual, sol.scale
+    if residual is None:  # (LU, full rank known: consistent by construction)
+        residual, scale = np.zeros(n), np.zeros(n)
+    bad = np.flatnonzero(rank < len(free)) if rank is not None else np.zeros(0, dtype=int)
+    if bad.size:
+        raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
+                              f"constraint Jacobian has rank {rank[bad[0]]} < {len(free)}",
+                              int(bad[0]))
+    bad = np.flatnonzero((residual > CONSISTENCY_RTOL * scale) & (scale != 0.0))
+    if bad.size:
+        i = int(bad[0])
+        raise ClosedLoopError(f"the constraint rows disagree: residual {residual[i]:.3g} of "
+                              f"scale {scale[i]:.3g}", i)
+    x[:, free] = sol.x
+    return x
+
+
+def solve_forces(selection, jac, b, free=None):
+    """Minimum-norm solve of S tau + J^T lambda = b over N samples (b = M qdd + h).
+
+    `free`: the coordinates S does not select, given when the caller knows the passive
+    block J[:, :, free] is square and regular in every sample (the fast path): then [S J^T]
+    is regular, lambda = J_p^-T b[free] and tau = S^T (b - J^T lambda) by LU, with no gate to
+    test (``null_lam`` empty, ``cond`` nan).
+
+    Returns:
+        (tau (N, n_act), lam (N, m), null_lam (N, m, k) or None when k differs between
+        samples, cond (N,), rank (N,)).
+
+    Raises:
+        ClosedLoopError: (message, sample index) at the first sample where the system is
+            inconsistent (residual above round-off relative to |b|: the actuators and
+            constraints cannot balance the motion) or tau is not unique (dependent
+            actuators).
+    """
+    n, n_act = jac.shape[0], selection.shape[1]
+    if free is not None:
+        lam = np.linalg.solve(np.swapaxes(jac[:, :, free], 1, 2), b[:, free, None])[..., 0] \
+            if len(free) else np.zeros((n, 0))
+        tau = np.einsum("ia,ni->na", selection, b - np.einsum("nmi,nm->ni", jac, lam))
+        return (tau, lam, np.zeros((n, jac.shape[1], 0)), np.full(n, np.nan),
+                np.full(n, n_act + jac.shape[1]))
+    a = np.concatenate([np.broadcast_to(selection, (n,) + selection.shape),
+                        np.swapaxes(jac, 1, 2)], axis=2)
+    sol = min_norm(a, b)
+    x, rank, s, vt, residual = sol.x, sol.rank, sol.s, sol.vt, sol.residual
+    bad = np.flatnonzero(~sol.consistent)
+    if bad.size:
+        i = int(bad[0])
+        raise ClosedLoopError(f"[S J^T] x = M qdd + h has no solution: residual "
+                              f"{residual[i]:.3g} relative to |b| = "
+                              f"{np.linalg.norm(b[i]):.3g} (the actuators cannot hold the "
+                              "motion)", i)
+    if vt is None:  # full rank everywhere: unique, no null space
+        null = np.zeros((n, jac.shape[1], 0))
+        cond = s[:, 0] / s[:, -1]
+        return x[:, :n_act], x[:, n_act:], null, cond, rank
+    for i in range(n) if np.any(rank != rank[0]) else ():  # per sample when ranks differ
+        if np.abs(vt[i, rank[i]:, :n_act]).max(initial=0.0) > 1e-6:
+            raise ClosedLoopError("the actuator forces are not unique: dependent actuators", i)
+    null = None
+    if np.all(rank == rank[0]):
+        null = np.swapaxes(vt[:, rank[0]:], 1, 2)
+        tau_null = null[:, :n_act]
+        if tau_null.size and np.abs(tau_null).max() > 1e-6:
+            i = int(np.argmax(np.abs(tau_null).max(axis=(1, 2))))
+            raise ClosedLoopError("the actuator forces are not unique: dependent actuators", i)
+        null = null[:, n_act:]
+    cond = s[:, 0] / s[np.arange(n), np.maximum(rank, 1) - 1]
+    return x[:, :n_act], x[:, n_act:], null, np.where(rank > 0, cond, np.inf), rank
+
+
+class NewtonResult(NamedTuple):
+    """Outcome of `newton` per problem: the best iterate and the rows there.
+
+    Attributes:
+        q: Best iterate (N, nq); residual_max: its max |c| (N,) (inf if never finite);
+        res: c there (N, m); jac: J there (N, m, nv); iterations: its step count (N,).
+    """
 
     q: np.ndarray
-    residual_max: float
-    iterations: int
+    residual_max: np.ndarray
     res: np.ndarray
     jac: np.ndarray
+    iterations: np.ndarray
 
 
 def newton(evaluate, q0, free, *, tol=1e-12, max_iter=60, max_step=0.5, integrate=None,
-           solve=None, stall=15):
-    """Solve c(q) = 0 over the coordinates `free` by minimum-norm Newton steps.
+           lu=True, stall=15, solve=None):
+    """The one Newton: c(q) = 0 over the coordinates `free`, for N independent problems.
 
     Each step is dq_free = -J[:, free]^+ c (`min_norm`: redundant rows and rank deficiency
-    are legal), clipped to `max_step` in norm far from the solution.
+    are legal; a square block by LU unless ``lu=False``), clipped to `max_step` in norm per
+    problem far from the solution. A problem stops once its max |c| <= tol, or after `stall`
+    steps without a new smallest residual (a stalled start); only the problems still moving
+    are evaluated. One problem is a batch of 1.
 
     Args:
-        evaluate: ``evaluate(q) -> (c (m,), J (m, nv))``.
-        q0: Start, shape (nq,).
+        evaluate: ``evaluate(q (B, nq), which (B,)) -> (c (B, m), J (B, m, nv))`` at the
+            iterates of the problems ``which`` (indices into the N problems).
+        q0: Starts, shape (N, nq).
         free: Indices of the velocity coordinates Newton moves.
         tol: Convergence on max |c| [m or rad].
         max_iter: Iteration limit.
         max_step: Largest step norm [rad or m].
-        integrate: ``integrate(q, dv) -> q`` on the configuration manifold (default
-            q[free] += dv[free], for nq == nv).
-        solve: ``solve(a, b) -> x`` replacing the minimum-norm step where the caller knows
-            the passive block is square and regular (a fast path: LU), default `min_norm`.
-        stall: Stop after this many steps without a new smallest residual (a stalled start).
+        integrate: ``integrate(q (B, nq), dv (B, nv)) -> q`` on the configuration manifold
+            (default q[:, free] += dv[:, free], for nq == nv).
+        solve: ``solve(a (B, m, p), b (B, m)) -> x (B, p)`` replacing the minimum-norm step
+            where the caller knows every passive block is square and regular or tall of
+            full column rank (the special engines' `solvers.solve_small`), default
+            `min_norm`.
 
     Returns:
-        NewtonResult of the smallest residual reached; when it did not converge, its
-        residual_max is above `tol` (the caller names the closures at fault from `res`).
+        NewtonResult (the best iterate of each problem; where it did not converge its
+        residual_max is above `tol`: the caller names the rows at fault from `res`).
     """
     q = np.array(q0, dtype=float)
-    best = None
+    n = q.shape[0]
+    best_q, best_err = q.copy(), np.full(n, np.inf)
+    best_it = np.zeros(n, dtype=int)
+    best_c = best_j = None
+    todo = np.arange(n)
     for it in range(max_iter + 1):
-        res, jac = evaluate(q)
-        err = float(np.abs(res).max()) if res.size else 0.0
-        if best is None or err < best.residual_max:
-            best = NewtonResult(q.copy(), err, it, res, jac)
-        if err <= tol or it == max_iter or it - best.iterations > stall:
+        c, j = evaluate(q[todo], todo)
+        if best_c is None:
+            best_c = np.full((n,) + c.shape[1:], np.nan)
+            best_j = np.full((n,) + j.shape[1:], np.nan)
+        err = np.abs(c).max(axis=1) if c.shape[1] else np.zeros(todo.size)
+        better = err < best_err[todo]
+        if better.all():
+            best_q[todo], best_err[todo], best_it[todo] = q[todo], err, it
+            best_c[todo], best_j[todo] = c, j
+        elif better.any():
+            sel = todo[better]
+            best_q[sel], best_err[sel], best_it[sel] = q[sel], err[better], it
+            best_c[sel], best_j[sel] = c[better], j[better]
+        keep = (err > tol) & (it - best_it[todo] <= stall)
+        if it == max_iter or not keep.any():
             break
-        jp = jac[:, free]
-        step = -(min_norm(jp, res).x if solve is None else solve(jp, res))
-        norm = math.sqrt(step @ step)
-        if norm > max_step:
-            step *= max_step / norm
+        if not keep.all():
+            todo, c, j = todo[keep], c[keep], j[keep]
+        step = -(min_norm(j[:, :, free], c, rank_needed=False, lu=lu).x if solve is None
+                 else solve(j[:, :, free], c))
+        norm = np.sqrt(np.einsum("ni,ni->n", step, step))
+        step *= np.minimum(1.0, max_step / np.where(norm > 0, norm, 1.0))[:, None]
         if integrate is None:
-            q[free] += step
+            moved = q[todo]
+            moved[:, free] += step
         else:
-            dv = np.zeros(jac.shape[1])
-            dv[free] = step
-            q = integrate(q, dv)
-    return best
+            dv = np.zeros((todo.size, j.shape[2]))
+            dv[:, free] = step
+            moved = integrate(q[todo], dv)
+        q[todo] = moved
+    return NewtonResult(best_q, best_err, best_c, best_j, best_it)
 
 
-def rates(jac, active, free, rate_active, bias=None, lu=None, svd=None):
-    """Rates x with x[active] given and J x + bias = 0 (min-norm over `free`).
+def extrapolate(t_known, q_known, t_new):
+    """Lagrange extrapolation of the last (up to four) solutions to the times `t_new`.
 
-    Velocity: ``rates(J, a, p, qd_a)``; acceleration: ``rates(J, a, p, qdd_a, bias=drift)``.
-    `lu`: the `PassiveLU` of J[:, free] where it is square and regular (the fast path: no
-    rank or consistency test to make), else None (the minimum-norm step; `svd`: the block's
-    ``np.linalg.svd`` if known, see `min_norm`).
+    Args:
+        t_known: Times of the solved samples (M,) [s]; q_known: their solutions (M, nq).
+        t_new: Times to predict (B,) [s].
 
-    Raises:
-        ClosedLoopError: the rows disagree (no consistent solution) or the free block has a
-            null space (the motion is not determined by the actuators).
+    Returns:
+        shape (B, nq); error O(h^4) from four points.
     """
-    x = np.zeros(jac.shape[1])
-    x[active] = rate_active
-    rhs = -np.dot(jac[:, active], np.asarray(rate_active, dtype=float))
-    if bias is not None:
-        rhs = rhs - bias
-    if lu is not None:
-        x[free] = lu.solve(rhs)
-        return x
-    sol = min_norm(jac[:, free], rhs, svd=svd)
-    if sol.rank < len(free):
-        raise ClosedLoopError(f"the passive motion is not determined: the passive block of the "
-                              f"constraint Jacobian has rank {sol.rank} < {len(free)}")
-    if not sol.consistent:
-        raise ClosedLoopError(f"the constraint rows disagree: residual {sol.residual:.3g} of "
-                              f"scale {sol.scale:.3g}")
-    x[free] = sol.x
-    return x
+    idx = range(len(t_known) - 1, max(len(t_known) - 5, -1), -1)
+    out = np.zeros((len(t_new), q_known.shape[1]))
+    for j in idx:
+        w = np.ones(len(t_new))
+        for other in idx:
+            if other != j:
+                w *= (t_new - t_known[other]) / (t_known[j] - t_known[other])
+        out += w[:, None] * q_known[j]
+    return out
 
 
 def singularity_measure(jac_passive, s=None):
@@ -307,61 +451,11 @@ def singularity_measure(jac_passive, s=None):
 
 
 def idle_directions(jac_passive):
-    """Null space of the passive block (motions with every actuator locked), (n_p, k)."""
-    return min_norm(jac_passive, np.zeros(jac_passive.shape[0])).null
+    """Null space of one passive block (motions with every actuator locked), (n_p, k)."""
+    return min_norm(jac_passive[None], np.zeros((1, jac_passive.shape[0]))).null[0]
 
 
 def moving_joints(direction, names, rtol=1e-6):
     """Names of the joints that move along a null-space direction (|component| > rtol max)."""
     mag = np.abs(direction)
     return [n for n, m in zip(names, mag, strict=True) if m > rtol * mag.max()]
-
-
-@dataclass
-class ForceSolution:
-    """Solution of [S J^T][tau; lambda] = b (`solve_forces`).
-
-    Attributes:
-        tau: Actuator forces, shape (n_act,).
-        lam: Minimum-norm multipliers of the constraint rows, shape (m,).
-        null_lam: Basis of the multipliers' indeterminate part, shape (m, k).
-        cond: Condition number of [S J^T] over its retained singular values.
-        rank: Its numerical rank.
-    """
-
-    tau: np.ndarray
-    lam: np.ndarray
-    null_lam: np.ndarray
-    cond: float
-    rank: int
-
-
-def solve_forces(selection, jac, b, lu=None):
-    """Minimum-norm solve of S tau + J^T lambda = b (b = M qdd + h, generalized forces).
-
-    `lu`: the `PassiveLU` of J[:, free] (free: the coordinates S does not select) where it
-    is square and regular: then [S J^T] is regular, lambda = J_p^-T b_free and
-    tau = S^T (b - J^T lambda) (the fast path; `cond` is not computed: nan).
-
-    Raises:
-        ClosedLoopError: the system is inconsistent (residual above round-off relative to
-            |b|: the actuators and constraints cannot balance the motion), or tau is not
-            unique (dependent actuators).
-    """
-    n_act = selection.shape[1]
-    if lu is not None:
-        free = np.flatnonzero(~selection.any(axis=1))
-        lam = lu.solve(b[free], transposed=True)
-        tau = np.dot(selection.T, b - np.dot(jac.T, lam))
-        return ForceSolution(tau, lam, np.zeros((len(lam), 0)), math.nan, n_act + len(lam))
-    a = np.concatenate([selection, jac.T], axis=1)
-    sol = min_norm(a, b)
-    if not sol.consistent:
-        raise ClosedLoopError(f"[S J^T] x = M qdd + h has no solution: residual "
-                              f"{sol.residual:.3g} relative to |b| = {np.linalg.norm(b):.3g} "
-                              "(the actuators cannot hold the motion)")
-    null_tau = sol.null[:n_act]
-    if null_tau.size and np.abs(null_tau).max() > 1e-6:
-        raise ClosedLoopError("the actuator forces are not unique: dependent actuators")
-    cond = float(sol.s[0] / sol.s[sol.rank - 1]) if sol.rank else math.inf
-    return ForceSolution(sol.x[:n_act], sol.x[n_act:], sol.null[n_act:], cond, sol.rank)

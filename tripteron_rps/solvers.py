@@ -1,8 +1,9 @@
-"""The closed-loop core's linear algebra: the one minimum-norm step and the LU fast path.
+"""The closed-loop core's linear algebra: the one minimum-norm step and a small LU solve.
 
-`min_norm` (SVD: rank-robust, redundant rows legal, null space and consistency) serves
-Newton, the rates and the force solve of `tripteron_rps.closed_loop`; `solve_small` and
-`PassiveLU` are the LU fast path where a block is square and regular (LAPACK called directly).
+`min_norm` (batched SVD: rank-robust per sample, redundant rows legal, null space and
+consistency; LU where a batch is square and regular) serves Newton, the rates and the force
+solve of `tripteron_rps.closed_loop`; `solve_small` is one small square (or tall, full
+rank) solve by LAPACK called directly, for the special engines' hand-written Newton steps.
 """
 
 from __future__ import annotations
@@ -11,8 +12,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg.lapack import dgesv as _dgesv
-from scipy.linalg.lapack import dgetrf as _dgetrf
-from scipy.linalg.lapack import dgetrs as _dgetrs
 
 #: Relative singular-value threshold of every rank decision [-].
 RANK_RTOL = 1e-9
@@ -26,65 +25,86 @@ class ClosedLoopError(ValueError):
 
 @dataclass
 class MinNorm:
-    """Minimum-norm solution of A x = b (`min_norm`).
+    """Minimum-norm solutions of N systems A x = b (`min_norm`).
 
     Attributes:
-        x: Solution, shape (n_x,).
-        rank: Numerical rank (singular values above RANK_RTOL * s_max).
-        s: Singular values of A, descending.
-        null: Orthonormal basis of the null space of A, shape (n_x, n_x - rank).
-        residual: |A x - b|.
-        scale: max(|b|, |A| |x|), the size round-off is relative to.
+        x: Solutions, shape (N, n_x).
+        rank: Numerical rank per system (singular values above rtol * s_max), (N,), or None
+            (a Newton step: not decided).
+        s: Singular values, descending, (N, min(m, n_x)), or None (not computed).
+        vt: Right singular vectors (N, n_x, n_x), or None (a square system of full rank in
+            every sample, solved by LU: no null space).
+        residual: |A x - b| (N,), or None; scale: max(|b|, |A| |x|) (N,), the size round-off
+            is relative to, or None.
     """
 
     x: np.ndarray
-    rank: int
-    s: np.ndarray
-    null: np.ndarray
-    residual: float
-    scale: float
+    rank: np.ndarray | None
+    s: np.ndarray | None
+    vt: np.ndarray | None
+    residual: np.ndarray | None
+    scale: np.ndarray | None
 
     @property
     def consistent(self):
-        """True when A x = b holds to round-off (redundant rows that agree), every sample."""
-        return bool(np.all(self.residual <= CONSISTENCY_RTOL * self.scale))
+        """Per system: A x = b holds to round-off (redundant rows that agree), (N,) bool."""
+        return (self.residual <= CONSISTENCY_RTOL * self.scale) | (self.scale == 0.0)
+
+    @property
+    def null(self):
+        """Orthonormal null-space bases (N, n_x, n_x - rank) (one rank along the batch).
+
+        Raises:
+            ClosedLoopError: the rank changes within the batch.
+        """
+        n, n_x = self.x.shape
+        if self.vt is None:
+            return np.zeros((n, n_x, 0))
+        if np.any(self.rank != self.rank[0]):
+            raise ClosedLoopError(f"the rank changes along the samples: "
+                                  f"{sorted(set(self.rank.tolist()))}")
+        return np.swapaxes(self.vt[:, self.rank[0]:], 1, 2)
 
 
-def min_norm(a, b, rtol=RANK_RTOL, svd=None):
-    """The one minimum-norm step: x = A^+ b by SVD, with rank, null space and residual.
+def min_norm(a, b, *, rtol=RANK_RTOL, rank_needed=True, lu=True):
+    """The one minimum-norm step: x = A^+ b for N systems (N, m, n_x), (N, m), by SVD.
 
-    `a` (m, n) and `b` (m,), or a batch: `a` (N, m, n), `b` (N, m); a batch must have one
-    rank (then `rank` is an int and `residual`, `scale` are (N,) arrays). `svd`: A's
-    ``np.linalg.svd(a)`` when the caller has it (one factorization for several right-hand
-    sides: the velocity and the acceleration).
-
-    Raises:
-        ClosedLoopError: the rank changes within a batch.
+    The rank is decided per system (singular values above `rtol` times the largest) and x
+    uses each system's own rank: redundant rows and rank deficiency are legal. A square
+    system of full rank in every sample (its only solution is the minimum-norm one) is
+    solved by LU (unless ``lu=False``), with the singular values alone for the rank; with
+    ``rank_needed=False`` (a Newton step) not even those. One system is a batch of 1.
     """
-    batch = a.ndim == 3
-    a, b = (a, b) if batch else (a[None], b[None])
-    if a.shape[1] == 0 or a.shape[2] == 0:  # no rows or no unknowns: x = 0
-        n, m, k = a.shape
-        u, s, vt = np.zeros((n, m, m)), np.zeros((n, 0)), np.broadcast_to(np.eye(k), (n, k, k))
-        for i in range(n):
-            u[i] = np.eye(m)
-    elif svd is not None:
-        u, s, vt = svd if batch else (x[None] for x in svd)
-    else:
-        u, s, vt = np.linalg.svd(a)
-    ranks = np.sum(s > rtol * s[:, :1], axis=1) if s.shape[1] else np.zeros(len(a), int)
-    if np.any(ranks != ranks[0]):
-        raise ClosedLoopError(f"the rank changes along the samples: {sorted(set(ranks))}")
-    rank = int(ranks[0])
-    coef = np.einsum("nir,ni->nr", u[:, :, :rank], b) / s[:, :rank]
-    x = np.einsum("nrj,nr->nj", vt[:, :rank], coef)
+    n, rows, cols = a.shape
+    if rows == 0 or cols == 0:  # no rows or no unknowns: x = 0
+        vt = np.broadcast_to(np.eye(cols), (n, cols, cols))
+        zero = np.zeros(n)
+        return MinNorm(np.zeros((n, cols)), np.zeros(n, dtype=int), np.zeros((n, 0)), vt,
+                       zero, np.linalg.norm(b, axis=1) if rows else zero)
+    if rows == cols and lu:
+        try:
+            x = np.linalg.solve(a, b[..., None])[..., 0]
+        except np.linalg.LinAlgError:
+            x = None
+        if x is not None and not rank_needed:
+            return MinNorm(x, None, None, None, None, None)
+        if x is not None:
+            s = np.linalg.svd(a, compute_uv=False)
+            rank = np.sum(s > rtol * s[:, :1], axis=1)
+            if np.all(rank == cols):
+                return MinNorm(x, rank, s, None, *_residual_scale(a, b, x, s))
+    u, s, vt = np.linalg.svd(a)
+    rank = np.sum(s > rtol * s[:, :1], axis=1)
+    keep = np.arange(s.shape[1])[None] < rank[:, None]
+    inv = np.where(keep, 1.0 / np.where(keep, s, 1.0), 0.0)
+    coef = np.einsum("nri,nr->ni", u[:, :, :s.shape[1]], b) * inv
+    x = np.einsum("nij,ni->nj", vt[:, :s.shape[1]], coef)
+    return MinNorm(x, rank, s, vt, *_residual_scale(a, b, x, s))
+
+
+def _residual_scale(a, b, x, s):
     residual = np.linalg.norm(np.einsum("nij,nj->ni", a, x) - b, axis=1)
-    scale = np.maximum(np.linalg.norm(b, axis=1),
-                       (s[:, 0] if s.shape[1] else 0.0) * np.linalg.norm(x, axis=1))
-    null = vt[:, rank:].transpose(0, 2, 1)
-    if batch:
-        return MinNorm(x, rank, s, null, residual, scale)
-    return MinNorm(x[0], rank, s[0], null[0], float(residual[0]), float(scale[0]))
+    return residual, np.maximum(np.linalg.norm(b, axis=1), s[:, 0] * np.linalg.norm(x, axis=1))
 
 
 def solve_small(a, b):
@@ -101,28 +121,3 @@ def solve_small(a, b):
     if info == 0:
         return x
     return np.linalg.lstsq(a, b, rcond=None)[0]
-
-
-class PassiveLU:
-    """LU factors of a square, regular passive block J[:, free] (the fast path).
-
-    One factorization per sample serves `rates` (velocity, acceleration) and `solve_forces`
-    (the multipliers); LAPACK ``dgetrf``/``dgetrs`` called directly (~1 us each).
-
-    Raises:
-        ClosedLoopError: the block is exactly singular.
-    """
-
-    def __init__(self, jac_passive):
-        self.size = jac_passive.shape[1]
-        if self.size == 0:  # no passive coordinate
-            return
-        self.lu, self.piv, info = _dgetrf(jac_passive)
-        if info != 0:
-            raise ClosedLoopError("the passive block of the constraint Jacobian is singular")
-
-    def solve(self, b, transposed=False):
-        """The solution x of J_p x = b (or of J_p^T x = b when `transposed`)."""
-        if self.size == 0:
-            return np.zeros(0)
-        return _dgetrs(self.lu, self.piv, b, trans=1 if transposed else 0)[0]

@@ -39,10 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .. import closed_loop as core
-from ..closed_loop import (
-    NewtonResult,  # noqa: F401  (re-exported: the one Newton's result)
-    solve_small,  # re-exported: the LU fast path
-)
+from ..closed_loop import solve_small  # re-exported: the LU solve of the hand-written steps
 
 #: Number of angular rows of each closure kind (all kinds have 3 point rows first).
 ANGULAR_ROWS = {"point": 0, "universal": 1, "revolute": 2, "weld": 3}
@@ -397,13 +394,25 @@ def closure_wrench_batch(closures, rot_a, rot_b, lam):
     return out
 
 
+@dataclass
+class NewtonResult:
+    """Outcome of `newton_passive`: q, max |c|, iterations, and (c, J) at q."""
+
+    q: np.ndarray
+    residual_max: float
+    iterations: int
+    res: np.ndarray
+    jac: np.ndarray
+
+
 def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter=50,
                    max_step=0.5):
-    """The shared Newton (`tripteron_rps.closed_loop.newton`) with the LU fast path.
+    """The one Newton (`tripteron_rps.closed_loop.newton`) on one configuration.
 
     The two papers' passive blocks are square and regular (the over-constrained Tripteron's
     tall and of full column rank), so each step solves J_c[:, passive] dv_p = -c by
-    `solve_small` instead of the SVD; steps are clipped to `max_step` (norm).
+    `solve_small` (LU, or the normal equations of a tall block) instead of the SVD; steps
+    are clipped to `max_step` (norm).
 
     Args:
         evaluate: ``evaluate(q) -> (c (m,), J_c (m, nv))`` at configuration q.
@@ -420,9 +429,17 @@ def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter
     Raises:
         ClosureError: no convergence within `max_iter` iterations.
     """
-    result = core.newton(evaluate, q0, passive, tol=tol, max_iter=max_iter, max_step=max_step,
-                         integrate=integrate, solve=_solve, stall=max_iter)
-    if result.residual_max > tol:
+    def batch(q, _which):  # a batch of 1
+        c, j = evaluate(q[0])
+        return c[None], j[None]
+
+    step = None if integrate is None else (lambda q, dv: integrate(q[0], dv[0])[None])
+    r = core.newton(batch, np.asarray(q0, dtype=float)[None], passive, tol=tol,
+                    max_iter=max_iter, max_step=max_step, integrate=step, stall=max_iter,
+                    solve=lambda a, b: _solve(a[0], b[0])[None])
+    result = NewtonResult(r.q[0], float(r.residual_max[0]), int(r.iterations[0]), r.res[0],
+                          r.jac[0])
+    if not result.residual_max <= tol:
         raise ClosureError(f"loop closure did not converge: max |c| = "
                            f"{result.residual_max:.3g} after {max_iter} Newton steps")
     return result
@@ -540,10 +557,10 @@ def solve_actuation(selection, jac, tau_tree, rank_rtol=1e-10):
         null = np.zeros((n, n_x, 0))
     else:  # the one minimum-norm step (one full SVD: rank, solution, null space)
         try:
-            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol)
+            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol, lu=False)
+            s, x, null = sol.s, sol.x, sol.null.copy()
         except core.ClosedLoopError as exc:
             raise ClosureError(f"rank of [S J_c^T]: {exc}") from None
-        s, x, null = sol.s, sol.x, sol.null.copy()
         rank, cond = rank_cond(s)
     residual = np.linalg.norm((a @ x[..., None] - b)[..., 0], axis=1)
     if batch:

@@ -17,7 +17,7 @@ then C_B of every closure):
 
 The hooks only call the engine to fill sample-major arrays; everything else (the closure
 and lock rows, Newton, the continuation along a trajectory, rates, the force solve, loop
-wrenches, indeterminate columns) is the batched core's (`tripteron_rps.closed_loop_batch`),
+wrenches, indeterminate columns) is the batched core's (`tripteron_rps.closed_loop`),
 here, once. A single configuration is a batch of 1.
 """
 
@@ -26,7 +26,6 @@ from __future__ import annotations
 import numpy as np
 
 from .. import closed_loop as cl
-from .. import closed_loop_batch as cb
 from ..errors import WorkspaceError
 from ..mechanism import structure
 from ..mechanism.description import output_columns
@@ -96,7 +95,7 @@ class MechanismModel:
     def rows_batch(self, q, pos, rot, jac, velocity_rows=False):
         """The rows c (N, m) and J (N, m, n) of N samples' frames (closures, then the locks)."""
         k = self.k
-        c, j = cb.closure_rows(self.kinds, pos[:, :k], rot[:, :k], jac[:, :k], pos[:, k:],
+        c, j = cl.closure_rows(self.kinds, pos[:, :k], rot[:, :k], jac[:, :k], pos[:, k:],
                                rot[:, k:], jac[:, k:], velocity_rows=velocity_rows)
         n = q.shape[0]
         c = np.concatenate([c, q[:, self.locked] - self.q_lock], axis=1)
@@ -110,7 +109,7 @@ class MechanismModel:
         return c[0], j[0]
 
     def evaluate(self, q, which=None):
-        """`rows_batch` at N configurations (a `closed_loop_batch.newton` evaluation)."""
+        """`rows_batch` at N configurations (a `closed_loop.newton` evaluation)."""
         return self.rows_batch(q, *self.frames_batch(q))
 
     def closure_residuals(self, res):
@@ -125,9 +124,9 @@ class MechanismModel:
         """Newton from q0 (actuated coordinates as given); WorkspaceError naming closures.
 
         Returns:
-            `closed_loop_batch.NewtonResult` of the one problem (arrays of length 1).
+            `closed_loop.NewtonResult` of the one problem (arrays of length 1).
         """
-        result = cb.newton(self.evaluate, q0[None], self.free, tol=NEWTON_TOL)
+        result = cl.newton(self.evaluate, q0[None], self.free, tol=NEWTON_TOL)
         if not result.residual_max[0] <= NEWTON_TOL:  # (also a non-finite residual)
             bad = [f"closure {c.index} ({c.frame_a} -> {c.frame_b}, {c.kind}) residual "
                    f"{r:.3g}" for c, r in zip(self.mech.closures,
@@ -172,7 +171,7 @@ def closure_pass(model, traj, fast=True):
     Sample 0 by `MechanismModel.close` from the initial configuration (the section-9
     assembly; then the idle directions and dependent actuators are refused); then blocks of
     `BLOCK` samples, each started from the extrapolation of the last four solutions
-    (`closed_loop_batch.extrapolate`) and solved together to `NEWTON_TARGET`. A sample a
+    (`closed_loop.extrapolate`) and solved together to `NEWTON_TARGET`. A sample a
     block leaves above `NEWTON_TOL` is redone alone from the previous sample's solution
     (`close` names the closures if that fails too, after any earlier singular sample).
     `fast`: where the passive block is square and regular (no redundant rows), Newton steps
@@ -199,13 +198,13 @@ def closure_pass(model, traj, fast=True):
         at[rows] = x
         return model.rows_batch(x, *(f[rows] for f in frames), velocity_rows=True)
 
-    q[:1] = cb.newton(evaluate, q0[None], model.free, tol=NEWTON_TARGET, max_iter=3,
+    q[:1] = cl.newton(evaluate, q0[None], model.free, tol=NEWTON_TARGET, max_iter=3,
                       lu=lu).q
     for start in range(1, n, BLOCK):
         block = slice(start, min(start + BLOCK, n))
-        guess = cb.extrapolate(t[:start], q[:start], t[block])
+        guess = cl.extrapolate(t[:start], q[:start], t[block])
         guess[:, model.act] = traj.q[block]
-        res = cb.newton(lambda x, w, s=start: evaluate(x, w, s), guess, model.free,
+        res = cl.newton(lambda x, w, s=start: evaluate(x, w, s), guess, model.free,
                         tol=NEWTON_TARGET, max_iter=8, lu=lu)
         q[block] = res.q
         for i in np.flatnonzero(~(res.residual_max <= NEWTON_TOL)) + start:
@@ -238,19 +237,19 @@ def solve_states(model, traj, fast=True):
     _, j_c = model.rows_batch(q, pos, rot, jac)
     _require_regular_along(j_c[:, :, model.free], traj.t)
     try:
-        qd = cb.rates(j_c, model.act, model.free, traj.qd, full_rank=True, lu=lu)
+        qd = cl.rates(j_c, model.act, model.free, traj.qd, full_rank=True, lu=lu)
         acc, ctx = model.dynamics_pass(q, qd)
-        drift = cb.closure_drift(model.kinds, rot[:, :k], jac[:, :k], acc[:, :k],
+        drift = cl.closure_drift(model.kinds, rot[:, :k], jac[:, :k], acc[:, :k],
                                  rot[:, k:], jac[:, k:], acc[:, k:], qd)
         drift = np.concatenate([drift, np.zeros((len(traj.t), model.locked.size))], axis=1)
-        qdd = cb.rates(j_c, model.act, model.free, traj.qdd, bias=drift, full_rank=True,
+        qdd = cl.rates(j_c, model.act, model.free, traj.qdd, bias=drift, full_rank=True,
                        lu=lu)
         b = model.tree_forces(ctx, qdd)
-        tau, lam = cb.solve_forces(model.selection, j_c, b,
+        tau, lam = cl.solve_forces(model.selection, j_c, b,
                                    free=model.free if lu else None)[:2]
     except cl.ClosedLoopError as exc:
         raise WorkspaceError(exc.args[0], t=float(traj.t[exc.args[1]])) from None
-    loops = cb.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam[:, :model.n_loop])
+    loops = cl.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam[:, :model.n_loop])
     wrenches = model.wrench_pass(ctx, qdd, loops, pos)
     n = len(traj.t)
     table = np.concatenate([traj.t[:, None], traj.q, tau, wrenches.reshape(n, -1),
@@ -264,13 +263,13 @@ def indeterminate_columns(model):
     q = model.close(model.q_init).q
     pos, rot, jac = model.frames_batch(q)
     _, j = model.rows_batch(q, pos, rot, jac)
-    null = cb.solve_forces(model.selection, j, np.zeros(q.shape))[2][0]
+    null = cl.solve_forces(model.selection, j, np.zeros(q.shape))[2][0]
     cols = output_columns(mech)
     prefix = 1 + 2 * len(mech.actuated)
     bad = set()
     for v in null.T:
         lam = v[None, :model.n_loop]
-        loops = cb.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam)
+        loops = cl.loop_wrenches(model.kinds, rot[:, :k], rot[:, k:], lam)
         wrenches = model.loop_part_wrenches(q, loops, pos)
         moved = np.concatenate([wrenches[0].ravel(), loops[0].ravel(), v[model.n_loop:]])
         bad |= {cols[prefix + i] for i in np.flatnonzero(np.abs(moved) > 1e-8)}

@@ -2,7 +2,7 @@
 
 The model is `mujoco_build.build` (the URDF tree, massless chains merged exactly, a site per
 closure frame, no equality). The engine is a `generic.MechanismModel`: every solve is the
-batched core's (`generic.solve_states` on `tripteron_rps.closed_loop_batch`), fed with
+batched core's (`generic.solve_states` on `tripteron_rps.closed_loop`), fed with
 MuJoCo's kinematics and dynamics in MuJoCo's coordinates by per-sample passes that call only
 the MuJoCo stages each needs (`generic`'s hooks):
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from tripteron_rps import closed_loop_batch as cb
+from tripteron_rps import closed_loop as cl
 from tripteron_rps.engines import generic, mujoco_build
 from tripteron_rps.mechanism.description import effective_gravity
 
@@ -34,7 +34,7 @@ NEWTON_TOL = generic.NEWTON_TOL
 
 def _shift(force, moment, src, dst):
     """Moment about `dst` of a wrench given about `src`: m + (src - dst) x f, (..., 3)."""
-    return moment + cb.cross(src - dst, force)
+    return moment + cl.cross(src - dst, force)
 
 
 class Engine(generic.MechanismModel):

@@ -21,7 +21,7 @@ import re
 import numpy as np
 import pinocchio as pin
 
-from .. import closed_loop_batch as cb
+from .. import closed_loop as cl
 from ..errors import InputError
 from ..mechanism.description import effective_gravity
 from . import generic
@@ -152,10 +152,10 @@ class PinocchioMechanism(generic.MechanismModel):
         out = np.einsum("njab,njkb->njka", rot, force).reshape(rot.shape[:2] + (6,))
         if self.k:
             world = loops.copy()  # moments about the world origin
-            world[..., 3:] += cb.cross(pos[:, self.k:], loops[..., :3])
+            world[..., 3:] += cl.cross(pos[:, self.k:], loops[..., :3])
             sub = np.einsum("jc,ncx->njx", self._subtree, world)  # per joint's subtree
             out[..., :3] -= sub[..., :3]
-            out[..., 3:] -= sub[..., 3:] - cb.cross(org, sub[..., :3])
+            out[..., 3:] -= sub[..., 3:] - cl.cross(org, sub[..., :3])
         return out[:, self._joint_rows]
 
 

@@ -1,7 +1,8 @@
 """What the closures leave free: rank, mobility, idle directions, suggested locks, assembly.
 
 Works on any engine model that offers the `closed_loop` rows: an object with
-``constraints(q) -> (c, J)``, coordinate index arrays ``act`` and ``free``, ``coord_names``
+``constraints(q) -> (c, J)`` and its batched ``evaluate(q (N, n)) -> (c, J)``, coordinate
+index arrays ``act`` and ``free``, ``coord_names``
 (joint name per coordinate), ``q_init`` and ``close(q0)`` (Newton; raises on failure), as
 `tripteron_rps.engines.pinocchio_generic.PinocchioMechanism` does.
 """
@@ -84,12 +85,13 @@ def structure(model, q):
     jp = jac[:, free]
     null = cl.idle_directions(jp)
     idle = [cl.moving_joints(v, names) for v in localized(null)[0].T]
-    rank = cl.min_norm(jac, np.zeros(jac.shape[0])).rank if jac.size else 0
+    rank = int(cl.min_norm(jac[None], np.zeros((1, jac.shape[0])), lu=False).rank[0]) \
+        if jac.size else 0
     a = np.concatenate([model.selection, jac.T], axis=1)
-    sol = cl.min_norm(a, np.zeros(a.shape[0]))
-    dependent = bool(sol.null[:len(model.act)].size
-                     and np.abs(sol.null[:len(model.act)]).max() > 1e-6)
-    cond = float(sol.s[0] / sol.s[sol.rank - 1]) if sol.rank else np.inf
+    sol = cl.min_norm(a[None], np.zeros((1, a.shape[0])), lu=False)
+    tau_null, s, a_rank = sol.null[0][:len(model.act)], sol.s[0], int(sol.rank[0])
+    dependent = bool(tau_null.size and np.abs(tau_null).max() > 1e-6)
+    cond = float(s[0] / s[a_rank - 1]) if a_rank else np.inf
     return Structure(q, jac.shape[0], rank, len(free) - null.shape[1], jac.shape[1] - rank,
                      idle, suggest_locks(null, names), cl.singularity_measure(jp),
                      np.inf if dependent else cond, dependent)
@@ -117,16 +119,15 @@ def search_assembly(model, starts=40, spread=0.3, seed=0, free_actuators=True):
     rng = np.random.default_rng(seed)
     n = len(model.coord_names)
     free = np.arange(n) if free_actuators else model.free
+    q0 = np.repeat(model.q_init[None], starts, axis=0)
+    q0[1:][:, free] += rng.normal(0.0, spread, (starts - 1, len(free)))
+    r = cl.newton(model.evaluate, q0, free, tol=1e-13, max_iter=200, max_step=0.2)
     found = []
-    for k in range(starts):
-        q0 = model.q_init.copy()
-        if k:
-            q0[free] += rng.normal(0.0, spread, len(free))
-        r = cl.newton(model.constraints, q0, free, tol=1e-13, max_iter=200, max_step=0.2)
-        if r.residual_max > 1e-12:
+    for q_k, err in zip(r.q, r.residual_max, strict=True):  # all starts in one batch
+        if not err <= 1e-12:
             continue
-        q = (r.q + np.pi) % (2 * np.pi) - np.pi
-        q[model.prismatic] = r.q[model.prismatic]
+        q = (q_k + np.pi) % (2 * np.pi) - np.pi
+        q[model.prismatic] = q_k[model.prismatic]
         if not any(np.allclose(q, p, atol=1e-6) for p, _ in found):
-            found.append((q, r.residual_max))
+            found.append((q, float(err)))
     return sorted(found, key=lambda f: float(np.linalg.norm(f[0])))
