@@ -52,6 +52,7 @@ from .solvers import (  # noqa: F401  (re-exported: the core's linear algebra)
     min_norm,
     solve_small,
 )
+from .spatial import jlog_inv, rotvec, skew, z_to_w  # noqa: F401  (rotvec re-exported)
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
@@ -64,83 +65,6 @@ def cross(a, b):
     return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
                      a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
                      a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
-
-
-def rotvec(rot):
-    """Rotation vectors log(R) of rotation matrices (..., 3, 3) -> (..., 3) [rad].
-
-    Shepperd's quaternion extraction (the largest of 4 w^2, 4 x^2, 4 y^2, 4 z^2 first: no
-    loss near a half turn), w >= 0, then theta = 2 atan2(|v|, w) along v / |v| (2 v / w near
-    zero). When w is the largest everywhere (rotations under 2 pi / 3: closed or nearly
-    closed loops) only that case is computed.
-    """
-    r = rot
-    tr = r[..., 0, 0] + r[..., 1, 1] + r[..., 2, 2]
-    cand = np.stack([tr, r[..., 0, 0], r[..., 1, 1], r[..., 2, 2]], axis=-1)
-    big = np.argmax(cand, axis=-1)
-    d21, d02, d10 = (r[..., 2, 1] - r[..., 1, 2], r[..., 0, 2] - r[..., 2, 0],
-                     r[..., 1, 0] - r[..., 0, 1])
-    if np.all(big == 0):
-        s = np.sqrt(1.0 + tr)  # = 2 w
-        q = np.stack([s, d21 / s, d02 / s, d10 / s], axis=-1)
-    else:
-        s = np.sqrt(np.maximum(1.0 + 2.0 * np.take_along_axis(cand, big[..., None],
-                                                              -1)[..., 0] - tr, 0.0))
-        s21, s02, s10 = (r[..., 2, 1] + r[..., 1, 2], r[..., 0, 2] + r[..., 2, 0],
-                         r[..., 1, 0] + r[..., 0, 1])
-        q = np.empty(r.shape[:-2] + (4,))  # (w, x, y, z) up to a positive factor
-        cases = [(s, d21 / s, d02 / s, d10 / s), (d21 / s, s, s10 / s, s02 / s),
-                 (d02 / s, s10 / s, s, s21 / s), (d10 / s, s02 / s, s21 / s, s)]
-        for case, values in enumerate(cases):
-            mask = big == case
-            if np.any(mask):
-                q[mask] = np.stack([v[mask] for v in values], axis=-1)
-        q *= np.where(q[..., :1] < 0.0, -1.0, 1.0)
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    v = q[..., 1:]
-    nv = np.sqrt(np.sum(v * v, axis=-1))
-    w = q[..., 0]
-    small = nv < 1e-8  # theta / |v| = 2 atan2(|v|, w) / |v| = 2 / w (1 + O(|v|^2))
-    scale = np.where(small, 2.0 / np.where(small, w, 1.0),
-                     2.0 * np.arctan2(nv, w) / np.where(small, 1.0, nv))
-    return v * scale[..., None]
-
-
-def _skew(v):
-    z = np.zeros(v.shape[:-1])
-    return np.stack([np.stack([z, -v[..., 2], v[..., 1]], -1),
-                     np.stack([v[..., 2], z, -v[..., 0]], -1),
-                     np.stack([-v[..., 1], v[..., 0], z], -1)], -2)
-
-
-def _jlog_inv(r):
-    """Inverse right Jacobian of SO(3) at rotation vectors r (..., 3): d log(R)/dt = J^-1 omega.
-
-    J^-1 = I + K/2 + g(th) K^2, K = [r]x, g = 1/th^2 - (1 + cos th) / (2 th sin th).
-    """
-    th = np.linalg.norm(r, axis=-1)
-    k = _skew(r)
-    kk = k @ k
-    small = th < 1e-6
-    safe = np.where(small, 1.0, th)
-    coef = np.where(small, 1.0 / 12.0,
-                    1.0 / safe**2 - (1.0 + np.cos(safe)) / (2.0 * safe * np.sin(safe)))
-    return np.eye(3) + 0.5 * k + coef[..., None, None] * kk
-
-
-def _z_to_w(w):
-    """Rotation vectors (x, y components) of the shortest rotations taking e_z to w, (..., 2).
-
-    w: unit vectors (..., 3); w = -e_z: a half turn about x.
-    """
-    axis = np.stack([-w[..., 1], w[..., 0]], -1)
-    s = np.hypot(axis[..., 0], axis[..., 1])
-    angle = np.arctan2(s, w[..., 2])
-    out = axis * np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 1.0)[..., None]
-    flipped = (s < 1e-12) & (w[..., 2] < 0.0)  # w = -e_z: a half turn about x
-    if np.any(flipped):
-        out[flipped] = np.stack([angle[flipped], np.zeros(np.count_nonzero(flipped))], -1)
-    return out
 
 
 def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
@@ -161,8 +85,8 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
         r = rotvec(np.swapaxes(r_a, -1, -2) @ r_b)
         ang = np.einsum("nkij,nkj->nki", r_a, r)
         if not velocity_rows:
-            jang = (r_a @ _jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dj[:, six, 3:]
-                    - _skew(ang) @ ja[:, six, 3:])
+            jang = (r_a @ jlog_inv(r) @ np.swapaxes(r_b, -1, -2) @ dj[:, six, 3:]
+                    - skew(ang) @ ja[:, six, 3:])
     cs, js = [], []
     for i, kind in enumerate(kinds):
         cs.append(pb[:, i] - pa[:, i])
@@ -173,7 +97,7 @@ def closure_rows(kinds, pa, ra, ja, pb, rb, jb, *, velocity_rows=False):
             cs.append(ang[:, w])
             js.append(dw if velocity_rows else jang[:, w])
         elif kind == "revolute":
-            cs.append(_z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
+            cs.append(z_to_w(np.einsum("nji,nj->ni", r_a, r_b[:, :, 2])))
             js.append(np.swapaxes(r_a[:, :, :2], -1, -2) @ dw)
         elif kind == "universal":
             cs.append(np.einsum("ni,ni->n", r_a[:, :, 0], r_b[:, :, 1])[:, None])
