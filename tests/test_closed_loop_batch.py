@@ -1,4 +1,7 @@
-"""`tripteron_rps.closed_loop_batch` equals a loop of the per-sample `closed_loop` functions.
+"""The batched core `tripteron_rps.closed_loop` equals a loop of per-sample reference forms.
+
+The reference (tests/reference/closed_loop_per_sample.py) writes each formula for one sample with
+float arithmetic and its own log map and SVD step.
 
 Random frames (seeded): rotations from random rotation vectors, including angles near a half
 turn (the log map's hard case) and near zero; Jacobians, accelerations and rates random.
@@ -9,12 +12,12 @@ half turn.
 
 from __future__ import annotations
 
+from reference import closed_loop_per_sample as cl
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from tripteron_rps import closed_loop as cl
-from tripteron_rps import closed_loop_batch as cb
+from tripteron_rps import closed_loop as cb
 
 TOL = 1e-12
 KINDS = ("3d", "6d", "revolute", "universal", "6d")
@@ -131,13 +134,13 @@ def test_batched_newton_matches_the_per_sample_newton():
         return lambda q: (a[i] @ np.sin(q) - target[i] * 0.3,
                           a[i] * np.cos(q)[None, :])
 
-    def evaluate(q):
-        return (np.einsum("nij,nj->ni", a, np.sin(q)) - target * 0.3,
-                a * np.cos(q)[:, None, :])
+    def evaluate(q, which):  # only the problems still moving are evaluated
+        return (np.einsum("nij,nj->ni", a[which], np.sin(q)) - target[which] * 0.3,
+                a[which] * np.cos(q)[:, None, :])
 
     q0 = np.zeros((4, 3))
     free = np.arange(3)
-    q, err, c, _ = cb.newton(evaluate, q0, free, tol=1e-14)
+    q, err, c, _, _ = cb.newton(evaluate, q0, free, tol=1e-14)
     for i in range(4):
         one = cl.newton(evaluate_one(i), q0[i], free, tol=1e-14)
         assert np.abs(q[i] - one.q).max() <= 1e-12 and err[i] <= 1e-14

@@ -123,7 +123,7 @@ def solve_actuation(selection, jac, tau_tree, rank_rtol=1e-10):
         null = np.zeros((n, n_x, 0))
     else:  # the one minimum-norm step (one full SVD: rank, solution, null space)
         try:
-            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol)
+            sol = core.min_norm(a, b[..., 0], rtol=rank_rtol, lu=False)
         except core.ClosedLoopError as exc:
             raise ClosureError(f"rank of [S J_c^T]: {exc}") from None
         s, x, null = sol.s, sol.x, sol.null.copy()

@@ -272,13 +272,25 @@ def closure_wrench_batch(closures, rot_a, rot_b, lam):
     return out
 
 
+@dataclass
+class NewtonResult:
+    """Outcome of `newton_passive`: q, max |c|, iterations, and (c, J) at q."""
+
+    q: np.ndarray
+    residual_max: float
+    iterations: int
+    res: np.ndarray
+    jac: np.ndarray
+
+
 def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter=50,
                    max_step=0.5):
-    """The shared Newton (`tripteron_rps.closed_loop.newton`) with the LU fast path.
+    """The one Newton (`tripteron_rps.closed_loop.newton`) on one configuration.
 
     The two papers' passive blocks are square and regular (the over-constrained Tripteron's
     tall and of full column rank), so each step solves J_c[:, passive] dv_p = -c by
-    `solve_small` instead of the SVD; steps are clipped to `max_step` (norm).
+    `solve_small` (LU, or the normal equations of a tall block) instead of the SVD; steps
+    are clipped to `max_step` (norm).
 
     Args:
         evaluate: ``evaluate(q) -> (c (m,), J_c (m, nv))`` at configuration q.
@@ -295,9 +307,17 @@ def newton_passive(evaluate, q0, passive, *, integrate=None, tol=1e-13, max_iter
     Raises:
         ClosureError: no convergence within `max_iter` iterations.
     """
-    result = core.newton(evaluate, q0, passive, tol=tol, max_iter=max_iter, max_step=max_step,
-                         integrate=integrate, solve=_solve, stall=max_iter)
-    if result.residual_max > tol:
+    def batch(q, _which):  # a batch of 1
+        c, j = evaluate(q[0])
+        return c[None], j[None]
+
+    step = None if integrate is None else (lambda q, dv: integrate(q[0], dv[0])[None])
+    r = core.newton(batch, np.asarray(q0, dtype=float)[None], passive, tol=tol,
+                    max_iter=max_iter, max_step=max_step, integrate=step, stall=max_iter,
+                    solve=lambda a, b: _solve(a[0], b[0])[None])
+    result = NewtonResult(r.q[0], float(r.residual_max[0]), int(r.iterations[0]), r.res[0],
+                          r.jac[0])
+    if not result.residual_max <= tol:
         raise ClosureError(f"loop closure did not converge: max |c| = "
                            f"{result.residual_max:.3g} after {max_iter} Newton steps")
     return result
