@@ -12,9 +12,9 @@ half turn.
 
 from __future__ import annotations
 
-from reference import closed_loop_per_sample as cl
 import numpy as np
 import pytest
+from reference import closed_loop_per_sample as cl
 from scipy.spatial.transform import Rotation
 
 from tripteron_rps import closed_loop as cb

@@ -44,6 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .geometry.spatial import jlog_inv, rotvec, skew, z_to_w  # noqa: F401  (rotvec re-exported)
 from .solvers import (  # noqa: F401  (re-exported: the core's linear algebra)
     CONSISTENCY_RTOL,
     RANK_RTOL,
@@ -52,7 +53,6 @@ from .solvers import (  # noqa: F401  (re-exported: the core's linear algebra)
     min_norm,
     solve_small,
 )
-from .geometry.spatial import jlog_inv, rotvec, skew, z_to_w  # noqa: F401  (rotvec re-exported)
 
 #: Rows per closure kind.
 ROWS = {"3d": 3, "6d": 6, "revolute": 5, "universal": 4}
