@@ -92,8 +92,8 @@ def structure(model, q):
         if jac.size else 0
     a = np.concatenate([model.selection, jac.T], axis=1)
     sol = cl.min_norm(a[None], np.zeros((1, a.shape[0])), lu=False)
-    null, s, a_rank = sol.null[0], sol.s[0], int(sol.rank[0])
-    moved = (np.abs(null[:len(model.act)]).max(axis=1) > 1e-6 if null.size
+    a_null, s, a_rank = sol.null[0], sol.s[0], int(sol.rank[0])
+    moved = (np.abs(a_null[:len(model.act)]).max(axis=1) > 1e-6 if a_null.size
              else np.zeros(len(model.act), dtype=bool))
     dependent = bool(moved.any())
     act_names = [model.coord_names[i] for i in model.act]
