@@ -8,12 +8,14 @@ from dataclasses import dataclass
 import numpy as np
 import pandas as pd
 
+from . import chunks
 from .blas import single_thread
 from .choices import MODELS, VARIANTS
 from .columns import COLUMNS
 from .errors import InputError, TripteronRpsError
 
-__all__ = ["MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_detailed"]
+__all__ = ["MODELS", "VARIANTS", "Solution", "solve", "solve_array", "solve_chunks",
+           "solve_detailed"]
 _ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
 
 
@@ -69,18 +71,64 @@ def _engine_run(params, traj, model, variant):
     return table, names, values, mujoco.report_line(rep)
 
 
-def solve_array(params, traj, model="analytic", variant="modified"):
-    """Like `solve`, but return the bare array, shape (N, len(COLUMNS[mechanism]))."""
+def piece_solver(params, model, variant):
+    """``solve_piece(chunk, start) -> (table, end)`` of one model, for `chunks.run`.
+
+    The analytical models have no state (end None); an engine's end state is the closed tree
+    configuration of the chunk's last sample, the next chunk's start.
+    """
+    if model == "analytic":
+        module = importlib.import_module(_ANALYTIC[params.mechanism])
+        return lambda piece, start: (module.solve(params, piece), None)
+    if model == "pinocchio":
+        from .engines import pinocchio
+
+        def solve_pinocchio(piece, start):
+            res = pinocchio.solve_detailed(params, piece, variant, start)
+            return res.table, res.q[-1].copy()
+
+        return solve_pinocchio
+    from .engines import mujoco
+
+    def solve_mujoco(piece, start):
+        table, rep = mujoco.solve_with_report(params, piece, variant, start)
+        return table, rep["q"][-1].copy()
+
+    return solve_mujoco
+
+
+def solve_chunks(params, traj, model="analytic", variant="modified",
+                 size=chunks.CHUNK_SAMPLES):
+    """`solve_array` chunk by chunk (`tripteron_rps.chunks`): yields (rows slice, table).
+
+    Memory: one chunk's engine arrays, whatever the trajectory's length. The tables are
+    those of `solve_array` (the same continuation, to round-off).
+
+    Raises:
+        TripteronRpsError: as `solve`, located in the trajectory's file, at the first bad
+            sample (chunks are solved in order).
+    """
     _check(params, traj, model, variant)
-    try:
-        with single_thread():
-            if model == "analytic":
-                out = importlib.import_module(_ANALYTIC[traj.mechanism]).solve(params, traj)
-            else:
-                out = _module(model).solve(params, traj, variant=variant)
-    except TripteronRpsError as exc:
-        raise exc.located(file=traj.source or None) from None
-    return _finite(out, traj, model)
+    solve_piece = piece_solver(params, model, variant)
+    chunked = chunks.run(traj, solve_piece, size)
+    while True:
+        try:
+            with single_thread():
+                rows, out = next(chunked)
+        except StopIteration:
+            return
+        except TripteronRpsError as exc:
+            raise exc.located(file=traj.source or None) from None
+        yield rows, _finite(out, chunks.piece(traj, rows.start, rows.stop), model)
+
+
+def solve_array(params, traj, model="analytic", variant="modified"):
+    """Like `solve`, but return the bare array, shape (N, len(COLUMNS[mechanism])).
+
+    Solved in chunks (`solve_chunks`): the engines' per-sample arrays are those of one chunk.
+    """
+    parts = [out for _, out in solve_chunks(params, traj, model, variant)]
+    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
 
 
 def solve(params, traj, model="analytic", variant="modified"):

@@ -277,10 +277,18 @@ class Engine:
             return traj.q @ axes.T - base, traj.qd @ axes.T, traj.qdd @ axes.T
         return traj.q - p.upper.length, traj.qd, traj.qdd
 
-    def start(self, traj, a0):
-        """Closed configuration at sample 0 (module docstring, step 1)."""
+    def start(self, traj, a0, q0=None):
+        """Closed configuration at sample 0 (module docstring, step 1).
+
+        `q0`: None, or a closed qpos near sample 0 (the previous chunk's last, in
+        `tripteron_rps.chunks`): Newton continues from it, on the trajectory's branch.
+        """
         p, m = self.params, self.m
         t0 = float(traj.t[0])
+        if q0 is not None:
+            q = np.array(q0, dtype=float)
+            q[self.act_q] = a0
+            return self.close(q, t0)
         if p.mechanism == "tripteron":
             q = self.built.home_qpos.copy()
             coords = modelgen.tripteron_assembly(p, traj.q[0], self.built.variant, t=t0)
@@ -352,8 +360,10 @@ class Engine:
         mujoco.mj_integratePos(m, q, step, 1.0)
         return q
 
-    def closed_states(self, traj, gravity):
+    def closed_states(self, traj, gravity, start=None):
         """Closed configurations and velocities of every sample (steps 1-2, positions and rates).
+
+        `start`: None, or the qpos of the sample before the first (`start`'s `q0`).
 
         Returns:
             dict of arrays over the N samples: ``q`` (N, nq), ``qd`` (N, nv), ``jac``
@@ -363,12 +373,12 @@ class Engine:
         self.m.opt.gravity[:] = [0.0, 0.0, -gravity]
         self.check_inputs(traj)
         a, ad, add = self.inputs(traj)
-        q, jac, residual, iterations = passes.closure_pass(self, traj, a)
+        q, jac, residual, iterations = passes.closure_pass(self, traj, a, start)
         return {"q": q, "jac": jac, "residual": residual, "iterations": iterations,
                 "qd": cl.complete_rates(jac, self.act, self.passive, ad),
                 "inputs": (a, ad, add)}
 
-    def kinematics(self, traj, gravity):
+    def kinematics(self, traj, gravity, start=None):
         """Closed configurations, rates and M qdd + h of every sample (steps 1-3).
 
         Pass 1 per sample: Newton closure (`predict` start); batched velocity; pass 2 per
@@ -379,21 +389,23 @@ class Engine:
             (N, nv), ``jac`` (N, n_rows, nv), ``residual`` (max closure residual),
             ``iterations`` (Newton steps) (N,).
         """
-        out = self.closed_states(traj, gravity)
+        out = self.closed_states(traj, gravity, start)
         mass, bias, drift = passes.rate_pass(self, out["q"], out["qd"])
         qdd = out["qdd"] = cl.complete_rates(out["jac"], self.act, self.passive,
                                              out.pop("inputs")[2], bias=drift)
         out["tau_tree"] = np.einsum("nij,nj->ni", mass, qdd) + bias
         return out
 
-    def run(self, traj, gravity):
+    def run(self, traj, gravity, start=None):
         """The section-5 table and a report (rank, cond, closure residual, Newton iterations).
+
+        `start`: None, or the qpos of the sample before the first (`closed_states`).
 
         Pass 1 and 2 (`kinematics`): closure, rates, M qdd + h; one batched least squares;
         pass 3 per sample: `mj_rnePostConstraint` with the multipliers (`mujoco_passes`);
         wrenches moved to the joint centres.
         """
-        kin = self.kinematics(traj, gravity)
+        kin = self.kinematics(traj, gravity, start)
         n = traj.t.size
         tau, lam, report = cl.solve_actuation(self.selection, kin["jac"], kin["tau_tree"])
         rep = {"residual": kin["residual"], "iterations": kin["iterations"],
@@ -451,8 +463,11 @@ def engine(params, variant="modified"):
     return _CACHE[key]
 
 
-def solve_with_report(params, traj, variant="modified"):
+def solve_with_report(params, traj, variant="modified", start=None):
     """`solve` plus a per-sample report.
+
+    `start`: None, or the qpos (nq,) of the sample before ``traj``'s first (the previous
+    chunk's last ``q``, `tripteron_rps.chunks`): sample 0 is closed from it, not assembled.
 
     Returns:
         (table (N, len(COLUMNS)), dict of (N,) arrays: ``rank`` and ``cond`` of [S J_c^T],
@@ -463,7 +478,7 @@ def solve_with_report(params, traj, variant="modified"):
     if traj.mechanism != params.mechanism:
         raise ValueError("parameters and trajectory are for different mechanisms")
     gravity = params.gravity if traj.gravity is None else traj.gravity
-    return engine(params, variant).run(traj, gravity)
+    return engine(params, variant).run(traj, gravity, start)
 
 
 def report_line(rep):

@@ -44,6 +44,11 @@ def _gravity(params, traj):
 
 
 def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
+    """`forward_chunk`'s accelerations: those of MuJoCo's forward dynamics, shape (N, 3)."""
+    return forward_chunk(params, traj, act, variant, method)[0]
+
+
+def forward_chunk(params, traj, act, variant="modified", method="mujoco", start=None):
     """Actuated accelerations of MuJoCo's forward dynamics at the trajectory's states.
 
     Each sample's state is the engine's closed configuration and consistent velocity
@@ -57,10 +62,12 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
         act: Actuator forces [N], shape (N, 3) (the `act_*` columns).
         variant: Tripteron ``"modified"`` or ``"original"``.
         method: ``"mujoco"`` or ``"kkt"``.
+        start: None, or the closed qpos before sample 0 (`Engine.closed_states`).
 
     Returns:
-        Accelerations of the actuated coordinates, shape (N, 3): slider p_i'' [m/s^2]
-        (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS).
+        (accelerations of the actuated coordinates, shape (N, 3): slider p_i'' [m/s^2]
+        (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS); the last
+        sample's qpos (nq,), the next chunk's `start`).
 
     Raises:
         TripteronRpsError: MuJoCo found a non-finite or huge actuator force, position,
@@ -68,7 +75,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
             named).
     """
     e = _engine(params, variant)
-    kin = e.closed_states(traj, _gravity(params, traj))
+    kin = e.closed_states(traj, _gravity(params, traj), start)
     m = e.m
     d = mujoco.MjData(m)
     m.eq_solref[:] = mjcf.SOLREF
@@ -77,7 +84,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
     if method == "kkt":
         for i in range(traj.t.size):
             out[i] = kkt_acceleration(e, kin["q"][i], kin["qd"][i], act[i])[e.act]
-        return out
+        return out, kin["q"][-1].copy()
     if method != "mujoco":
         raise ValueError(f"unknown forward-dynamics method {method!r} (mujoco or kkt)")
     qpos, qvel, ctrl, qacc = d.qpos, d.qvel, d.ctrl, d.qacc
@@ -86,7 +93,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
         mujoco.mj_forward(m, d)
         _check_values(d, traj.t[i])
         out[i] = qacc[e.act]
-    return out
+    return out, kin["q"][-1].copy()
 
 
 #: MuJoCo's bad-value warnings: after each, MuJoCo has zeroed the value or reset the state.

@@ -115,13 +115,14 @@ class Newton:
         return out
 
 
-def closure_pass(e, traj, a):
+def closure_pass(e, traj, a, start=None):
     """Closed configurations of every sample (module docstring, pass 1).
 
     Args:
         e: `mujoco.Engine`.
         traj: Trajectory (times; sample 0 by `Engine.start`).
         a: Actuated coordinates, shape (N, 3) [m].
+        start: None, or the closed qpos before sample 0 (`Engine.start`'s `q0`).
 
     Returns:
         (q (N, nq), jac (N, n_rows, nv), residual (N,), iterations (N,)).
@@ -135,7 +136,7 @@ def closure_pass(e, traj, a):
     qs, jac = np.zeros((n, m.nq)), np.zeros((n, e.n_rows, m.nv))
     jflat = jac.reshape(n, -1)
     residual, iterations = np.zeros(n), np.zeros(n)
-    res0 = e.start(traj, a[0])
+    res0 = e.start(traj, a[0], start)
     qs[0], jac[0], residual[0], iterations[0] = res0.q, res0.jac, res0.residual_max, \
         res0.iterations
     weights = lagrange_weights(ts)

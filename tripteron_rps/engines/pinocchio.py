@@ -178,13 +178,16 @@ def _tree_change(engine, kin, closure):
     return np.concatenate([d_force, d_moment], axis=-1)
 
 
-def solve_detailed(params, traj, variant="modified"):
+def solve_detailed(params, traj, variant="modified", start=None):
     """Solve one trajectory; see `PinocchioResult`.
 
     Args:
         params: TripteronParams or RpsParams.
         traj: Trajectory of the same mechanism (gravity: the file's if set).
         variant: Tripteron ``"modified"`` or ``"original"`` (ignored for the 3-RPS).
+        start: None, or the tree configuration (nq,) of the sample before ``traj``'s first
+            (the previous chunk's last ``q``, `tripteron_rps.chunks`): sample 0 is closed from
+            it instead of being assembled.
 
     Raises:
         WorkspaceError: unreachable or singular pose, naming the first bad sample's time.
@@ -196,8 +199,8 @@ def solve_detailed(params, traj, variant="modified"):
     engine = pinocchio_state.engine(params, variant)
     s, sd, sdd = (_tripteron_inputs if mech == "tripteron" else _rps_inputs)(params, traj)
     tic = time.perf_counter()
-    kin = kinematics.rates(engine, kinematics.positions(engine, params, traj, variant, s), sd,
-                           sdd)
+    kin = kinematics.rates(engine, kinematics.positions(engine, params, traj, variant, s, start),
+                           sd, sdd)
     tau, lam, rep = cl.solve_actuation(engine.selection, kin["jac"], kin["tau_tree"])
     tau_check, tree, closure = _wrenches(engine, kin, lam)
     n = len(traj)

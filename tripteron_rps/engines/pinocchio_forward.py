@@ -139,11 +139,20 @@ def forward_accelerations(params, traj, act, variant="modified"):
     Raises:
         WorkspaceError: unreachable or singular pose (from the engine's kinematics).
     """
-    out = forward_detailed(params, traj, act, variant)
-    return out["qdd"][:, out["actuated"]]
+    return forward_chunk(params, traj, act, variant)[0]
 
 
-def forward_detailed(params, traj, act, variant="modified"):
+def forward_chunk(params, traj, act, variant="modified", start=None):
+    """(`forward_accelerations`, the last sample's q (nq,)): one chunk of a trajectory.
+
+    `start`: None, or the closed q before sample 0 (`pinocchio.solve_detailed`), e.g. the
+    previous chunk's returned one (`tripteron_rps.chunks`).
+    """
+    out = forward_detailed(params, traj, act, variant, start)
+    return out["qdd"][:, out["actuated"]], out["q"][-1].copy()
+
+
+def forward_detailed(params, traj, act, variant="modified", start=None):
     """`forward_accelerations` with the whole tree's rates, for the tests.
 
     Returns:
@@ -153,7 +162,7 @@ def forward_detailed(params, traj, act, variant="modified"):
         largest proximal iteration count; ``actuated`` the actuated velocity indices (3,).
     """
     params, variant = _effective(params, traj, variant)
-    kin = pin_engine.solve_detailed(params, traj, variant)
+    kin = pin_engine.solve_detailed(params, traj, variant, start)
     fwd = _Forward(params, variant)
     act = np.asarray(act, dtype=float).reshape(len(traj), 3)
     qdd = np.empty_like(kin.a)

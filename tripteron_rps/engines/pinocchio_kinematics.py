@@ -65,9 +65,18 @@ def _newton(eng, q, t):
         raise WorkspaceError(f"the loops cannot be closed ({exc})", t=float(t)) from None
 
 
-def _start(eng, params, traj, variant, s0):
-    """Assembled configuration at sample 0 (yaml branch / home pose continued to s0)."""
+def _start(eng, params, traj, variant, s0, start=None):
+    """Assembled configuration at sample 0 (yaml branch / home pose continued to s0).
+
+    `start`: a closed configuration near sample 0 (the last one of the previous chunk of a
+    trajectory, `tripteron_rps.chunks`), from which Newton continues instead: the branch is
+    the one the trajectory is on.
+    """
     sys = eng.sys
+    if start is not None:
+        q = np.array(start, dtype=float)
+        q[eng.act_q] = s0
+        return _newton(eng, q, traj.t[0]).q
     if params.mechanism == "tripteron":
         return sys.q_of(modelgen.tripteron_assembly(params, traj.q[0], variant, t=traj.t[0]))
     coords, pos, quat = modelgen.rps_home(params)
@@ -132,7 +141,8 @@ def _allocate(eng, n):
             "newton_iterations": np.zeros(n)}
 
 
-def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first=0):
+def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first=0,
+                start=None):
     """The sequential pass over the samples `rows` (increasing, rows[0] = 0), into `out`.
 
     Per sample from the fifth on: the residual at the prediction (forward kinematics only),
@@ -142,7 +152,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
     there; `closed_loop.newton_passive` continues only if c is above `NEWTON_TOL`. The first
     samples take Newton from the prediction directly. A solution farther than `max_jump` from
     its prediction (largest coordinate) raises `_Redo`. The first `first` rows are already
-    solved in `out` (their q and J_c start the extrapolation).
+    solved in `out` (their q and J_c start the extrapolation). `start`: as for `_start`.
     """
     n, nv, big = len(rows), eng.nv, PREDICT_POINTS
     n_rows = eng.closure_set.n_rows
@@ -159,7 +169,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
     qs[:first], jacs[:first] = out["q"][rows[:first]], out["jac"][rows[:first]]
     for j in progress.iterate(range(first, n), "pinocchio: closure"):
         i = rows[j]
-        q = _start(eng, params, traj, variant, s[0]) if j == 0 else _predict(
+        q = _start(eng, params, traj, variant, s[0], start) if j == 0 else _predict(
             model, qs, j, idx, w)
         q[act_q] = s[i]
         q_pred = q.copy() if j >= big and max_jump < np.inf else None
@@ -222,7 +232,7 @@ class _Redo(Exception):
     """The coarse-to-fine scheme gave up: redo the trajectory sequentially."""
 
 
-def _coarse_to_fine(eng, params, traj, variant, s, stride, out):
+def _coarse_to_fine(eng, params, traj, variant, s, stride, out, start=None):
     """The sequential pass on every stride-th sample, then the midpoints level by level."""
     n, big = len(traj), PREDICT_POINTS
     # samples 0 .. 3 stride sequentially, so that every later coarse sample has a cubic
@@ -230,7 +240,7 @@ def _coarse_to_fine(eng, params, traj, variant, s, stride, out):
     prefix = np.arange((big - 1) * stride + 1)
     coarse = _coarse_rows(n, stride)
     try:
-        _sequential(eng, params, traj, variant, s, prefix, out)
+        _sequential(eng, params, traj, variant, s, prefix, out, start=start)
         _sequential(eng, params, traj, variant, s, coarse, out, max_jump=STRIDE_JUMP,
                     first=big)
     except WorkspaceError:
@@ -349,11 +359,13 @@ def _refine(eng, traj, s, rows, new, out):
                                                                   newton.iterations)
 
 
-def positions(eng, params, traj, variant, s):
+def positions(eng, params, traj, variant, s, start=None):
     """Step 1 for every sample: closed configurations, J_c and the poses.
 
     Args:
         s: Actuated coordinates [m], shape (N, 3).
+        start: None (assemble sample 0), or a closed configuration near sample 0 to continue
+            from (`_start`).
 
     Returns:
         dict: ``q`` (N, nq), ``jac`` J_c (N, m, nv), ``joint_rot`` (N, J, 3, 3), ``joint_pos``
@@ -367,11 +379,11 @@ def positions(eng, params, traj, variant, s):
     stride = _stride(traj.t, s)
     if stride > 1:
         try:
-            _coarse_to_fine(eng, params, traj, variant, s, stride, out)
+            _coarse_to_fine(eng, params, traj, variant, s, stride, out, start)
         except _Redo:
             out, stride = _allocate(eng, n), 1
     if stride == 1:
-        _sequential(eng, params, traj, variant, s, np.arange(n), out)
+        _sequential(eng, params, traj, variant, s, np.arange(n), out, start=start)
     rot, trans = out.pop("rot"), out.pop("trans")
     out["frame_rot"], out["frame_pos"] = eng.frame_poses(rot, trans)
     out["ee_rot"], out["ee_pos"] = eng.ee_pose(rot, trans)
