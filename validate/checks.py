@@ -21,10 +21,11 @@ import importlib
 
 import numpy as np
 
+from tripteron_rps import chunks
 from tripteron_rps.columns import COLUMNS
 from tripteron_rps.engines import rk4
 
-from .compare import error_row
+from .compare import Running, error_row
 
 ACT = {"tripteron": ["act_x", "act_y", "act_z"], "rps": ["act_1", "act_2", "act_3"]}
 ANALYTIC = {"tripteron": "tripteron_rps.tripteron", "rps": "tripteron_rps.rps"}
@@ -63,29 +64,72 @@ def cols(mechanism, names):
     return [index[n] for n in names]
 
 
+class Energy:
+    """Power-balance residual of every model's actuator forces, chunk by chunk (`add`)."""
+
+    def __init__(self, params, mechanism):
+        self.params, self.mech = params, mechanism
+        self.module = importlib.import_module(ANALYTIC[mechanism])
+        self.stats = {}
+
+    def add(self, piece, tables):
+        """One chunk: its trajectory `piece` and model name -> table of its samples."""
+        rate = self.module.energy_rate(self.params, piece)
+        speed = actuated(self.params, piece, "qd")
+        for name, table in tables.items():
+            power = np.sum(table[:, cols(self.mech, ACT[self.mech])] * speed, axis=1)
+            self.stats.setdefault(name, Running()).add(power - rate)
+
+    def rows(self, trajectory, tiers):
+        """One ``energy`` row per model, over every chunk added."""
+        return [error_row(self.mech, trajectory, name, "-", "energy", stats, tiers)
+                for name, stats in self.stats.items()]
+
+
 def energy_rows(params, traj, tables, tiers):
-    """Power-balance residual of every model's actuator forces."""
-    mech = traj.mechanism
-    rate = importlib.import_module(ANALYTIC[mech]).energy_rate(params, traj)
-    speed = actuated(params, traj, "qd")
-    rows = []
-    for name, table in tables.items():
-        power = np.sum(table[:, cols(mech, ACT[mech])] * speed, axis=1)
-        rows.append(error_row(mech, traj.name, name, "-", "energy", power - rate, tiers))
-    return rows
+    """Power-balance residual of every model's actuator forces (whole tables)."""
+    energy = Energy(params, traj.mechanism)
+    energy.add(traj, tables)
+    return energy.rows(traj.name, tiers)
+
+
+class Forward:
+    """Each engine's forward dynamics under the analytical forces, chunk by chunk (`add`).
+
+    Each engine's closed state is carried from chunk to chunk (`chunks`, `forward_chunk`).
+    """
+
+    def __init__(self, params, mechanism, engines=("pinocchio", "mujoco")):
+        self.params, self.mech = params, mechanism
+        self.modules = {e: importlib.import_module(f"tripteron_rps.engines.{e}_forward")
+                        for e in engines}
+        self.start = dict.fromkeys(engines)
+        self.stats = {e: Running() for e in engines}
+
+    def add(self, piece, analytic_table):
+        """One chunk: its trajectory `piece` and the analytical table of its samples."""
+        act = analytic_table[:, cols(self.mech, ACT[self.mech])]
+        expected = actuated(self.params, piece, "qdd")
+        for engine, module in self.modules.items():
+            acc, self.start[engine] = module.forward_chunk(self.params, piece, act,
+                                                           start=self.start[engine])
+            self.stats[engine].add(acc - expected)
+
+    def rows(self, trajectory, tiers):
+        """One ``forward_acc`` row per engine, over every chunk added."""
+        return [error_row(self.mech, trajectory, e, "-", "forward_acc", stats, tiers)
+                for e, stats in self.stats.items()]
 
 
 def forward_rows(params, traj, analytic_table, tiers, engines=("pinocchio", "mujoco")):
-    """Actuated accelerations of each engine's forward dynamics under the analytical forces."""
-    mech = traj.mechanism
-    act = analytic_table[:, cols(mech, ACT[mech])]
-    expected = actuated(params, traj, "qdd")
-    rows = []
-    for engine in engines:
-        module = importlib.import_module(f"tripteron_rps.engines.{engine}_forward")
-        acc = module.forward_accelerations(params, traj, act)
-        rows.append(error_row(mech, traj.name, engine, "-", "forward_acc", acc - expected, tiers))
-    return rows
+    """Actuated accelerations of each engine's forward dynamics under the analytical forces.
+
+    The engines run chunk by chunk (`tripteron_rps.chunks`) on the whole table's samples.
+    """
+    forward = Forward(params, traj.mechanism, engines)
+    for first, stop in chunks.spans(len(traj)):
+        forward.add(chunks.piece(traj, first, stop), analytic_table[first:stop])
+    return forward.rows(traj.name, tiers)
 
 
 def drift_rows(params, fine, act, reference, tiers, window=WINDOW):

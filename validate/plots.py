@@ -46,6 +46,32 @@ PNG_META = {"Software": None}
 ENVELOPE_BLOCKS = 250  # the bottom row draws the max |difference| over this many runs of samples
 LEGEND_WIDTH = 1.9  # in: the figure's right margin, holding the legend
 PDF_META = {"Creator": None, "Producer": None, "CreationDate": None}
+#: Samples of each model a figure holds at most: a longer trajectory is drawn at every k-th
+#: sample (`Decimated`; the title says so), so its memory does not grow with the duration.
+PLOT_SAMPLES = 10000
+
+
+def plot_every(n, limit=PLOT_SAMPLES):
+    """The stride k at which a figure draws `n` samples (1: every sample)."""
+    return max(1, -(-n // limit))
+
+
+class Decimated:
+    """Every k-th sample (`plot_every`) of each model's table, gathered chunk by chunk."""
+
+    def __init__(self, n):
+        self.every = plot_every(n)
+        self.parts = {}
+
+    def add(self, rows, tables):
+        """One chunk: its rows slice of the trajectory and model name -> its table."""
+        offset = -rows.start % self.every
+        for name, table in tables.items():
+            self.parts.setdefault(name, []).append(np.array(table[offset::self.every]))
+
+    def tables(self):
+        """Model name -> its rows at the stride, whole trajectory."""
+        return {name: np.concatenate(parts) for name, parts in self.parts.items()}
 
 
 def _series(table, index, cols):
@@ -148,14 +174,16 @@ def _save(fig, axes, out, title, pdf, tables):
     plt.close(fig)
 
 
-def plot_case(traj, tables, out, pdf=True):
+def plot_case(traj, tables, out, pdf=True, every=1):
     """Write the figure of one trajectory of a built-in mechanism to `out` (PNG) and its PDF.
 
     Args:
         traj: the trajectory.
-        tables: model name -> array (N, len(COLUMNS)) (NaN where a model left a column out).
+        tables: model name -> array (N, len(COLUMNS)) (NaN where a model left a column out),
+            or every `every`-th row of it (`Decimated`).
         out: the PNG path (`pathlib.Path`); the PDF gets the same name with ``.pdf``.
         pdf: also write the PDF.
+        every: the stride of the rows in `tables` (the title then says so).
     """
     mech = traj.mechanism
     index = {c: i for i, c in enumerate(COLUMNS[mech])}
@@ -164,10 +192,12 @@ def plot_case(traj, tables, out, pdf=True):
     originals = [n for n in tables if n.endswith("-original")]
     for j, (title, unit, members) in enumerate(panels):
         moments = unit == "N m"
-        _panel(axes[0, j], axes[1, j], traj.t, tables, index, title, unit, members,
+        _panel(axes[0, j], axes[1, j], traj.t[::every], tables, index, title, unit, members,
                skip=originals if moments else ())
     note = (" (original variant's moments: indeterminate, not drawn)"
             if originals and any(u == "N m" for _, u, _ in panels) else "")
+    if every > 1:
+        note += f" (every {every}th of {len(traj)} samples drawn)"
     _save(fig, axes, out, f"{mech}: {traj.name}{note}", pdf, tables)
 
 

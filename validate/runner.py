@@ -18,14 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from tripteron_rps import InputError, TripteronRpsError, load_params, load_trajectory, solve_array
+from tripteron_rps import InputError, TripteronRpsError, chunks, load_params, load_trajectory
+from tripteron_rps.api import solve_chunks
 from tripteron_rps.columns import COLUMNS
 
 from . import checks, plots, progress
-from .compare import compare_partial, error_row, models_of, pairs_of
+from .compare import Comparison, error_row, models_of, pairs_of
 from .gates import load_tiers
 from .options import RunOptions
-from .tables import case_tables, keep, parameters
+from .tables import Kept, case_chunks, parameters
 
 ENGINES = ("pinocchio", "mujoco")
 MODEL_NAMES = ("analytic", "pinocchio", "mujoco", "pinocchio-original", "mujoco-original")
@@ -204,7 +205,8 @@ def drift_part(path, perturbations, engine, windows=None, params=None):
     (perturbed) analytical model's on the half-step grid; the engine is
     simulated with the unperturbed parameters (so a wrong analytical model drifts).
     `windows` = (first, stop) replays windows first..stop-1 only (None: all). `params`: a
-    parameter file replacing the catalogue's (``--params``), or None.
+    parameter file replacing the catalogue's (``--params``), or None. The analytical model
+    runs in chunks (`tripteron_rps.chunks`): only its forces and the reference are kept.
     """
     traj = load_trajectory(path)
     base = load_params(params or traj.mechanism)
@@ -214,13 +216,15 @@ def drift_part(path, perturbations, engine, windows=None, params=None):
     analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
     every = checks.window_steps(fine.t)
     _, k0, k1 = checks.rk4.replay_span((len(fine) + 1) // 2, every, windows)
-    table = solve_array(analytic, fine)
-    act = table[:, checks.cols(traj.mechanism, checks.ACT[traj.mechanism])]
-    if traj.mechanism == "tripteron":
-        reference = fine.q[2 * k0:2 * k1 + 1:2]
-    else:
-        reference = table[2 * k0:2 * k1 + 1:2, checks.cols("rps", ["px", "py", "pz"])]
-    del table  # only the forces and the reference are kept
+    act_cols = checks.cols(traj.mechanism, checks.ACT[traj.mechanism])
+    act = np.full((len(fine), len(act_cols)), np.nan)
+    centroid = np.full((len(fine), 3), np.nan)
+    for rows, table in solve_chunks(analytic, fine):
+        act[rows] = table[:, act_cols]
+        if traj.mechanism == "rps":
+            centroid[rows] = table[:, checks.cols("rps", ["px", "py", "pz"])]
+    span = slice(2 * k0, 2 * k1 + 1, 2)
+    reference = fine.q[span] if traj.mechanism == "tripteron" else centroid[span]
     return checks.window_drift(engine, base, fine, act, reference, every, windows)
 
 
@@ -231,12 +235,14 @@ def drift_result_rows(mechanism, trajectory, worst, tiers):
 
 
 def forward_part(path, perturbations, engine, params=None):
-    """The ``forward_acc`` row of one engine (a part of its own for `--jobs`)."""
+    """The ``forward_acc`` row of one engine (a part of its own for `--jobs`), chunk by chunk."""
     traj = load_trajectory(path)
     base = load_params(params or traj.mechanism)
     analytic = perturbed(base, _applicable(base, (perturbations or {}).get("analytic", {})))
-    table = solve_array(analytic, traj)
-    return checks.forward_rows(base, traj, table, load_tiers(), engines=(engine,))
+    forward = checks.Forward(base, traj.mechanism, engines=(engine,))
+    for rows, table in solve_chunks(analytic, traj):
+        forward.add(chunks.piece(traj, rows.start, rows.stop), table)
+    return forward.rows(traj.name, load_tiers())
 
 
 def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True, *,
@@ -273,16 +279,14 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True,
         tiers = load_tiers()
         n_models = sum(options.wants(m) for m, _, _ in models_of(traj.mechanism))
         bar = progress.bar(n_models + len(options.user) + 2, traj.name, options.progress)
-        tables, provided, result.models = case_tables(traj, base, perturbations, options,
-                                                      result.seconds, bar.step)
-        rows = compare_partial(traj.mechanism, traj.name, tables, provided,
-                               pairs_of(traj.mechanism, list(tables)), tiers)
-        if not options.checks or "analytic" not in tables:
-            return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
+        provided, result.models, parts = case_chunks(traj, base, perturbations, options,
+                                                     result.seconds, bar.step)
+        checked = options.checks and "analytic" in provided
+        rows, check_seconds = _stream(result, traj, base, provided, parts, plots_dir, options,
+                                      tiers, checked and forward, checked)
+        if not checked:
+            return _finish(result, rows, bar)
         start = time.perf_counter()
-        rows += checks.energy_rows(base, traj, tables, tiers)
-        if forward:
-            rows += checks.forward_rows(base, traj, tables["analytic"], tiers)
         reason = left_out(traj)
         if reason is not None:
             result.notes.append(f"{path}: drift_window left out: {reason}")
@@ -292,9 +296,9 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True,
             worst = {e: drift_part(path, perturbations, e, params=options.params)
                      for e in ENGINES}
             rows += drift_result_rows(traj.mechanism, traj.name, worst, tiers)
-        result.seconds["checks"] = time.perf_counter() - start
+        result.seconds["checks"] = check_seconds + time.perf_counter() - start
         bar.step("checks")
-        return _finish(result, traj, tables, provided, rows, plots_dir, options, bar)
+        return _finish(result, rows, bar)
     except TripteronRpsError as exc:
         result.error = str(exc.located(file=path) if exc.file is None else exc)
     except Exception as exc:  # a bug, not bad input: report it as this case's error, run the rest
@@ -304,13 +308,51 @@ def run_case(path, plots_dir=None, perturbations=None, drift=True, forward=True,
     return result
 
 
-def _finish(result, traj, tables, provided, rows, plots_dir, options, bar):
-    """Plots and kept tables of a case whose rows are complete."""
-    if plots_dir is not None:
-        plots.plot_case(traj, tables, Path(plots_dir) / f"{traj.name}.png", pdf=options.pdf)
+def _stream(result, traj, base, provided, parts, plots_dir, options, tiers, forward, energy):
+    """Every model's table, chunk by chunk, through the comparison and checks; then the plot.
+
+    Each chunk goes to the comparison, the energy and forward checks, the plot's samples
+    (`plots.Decimated`) and the kept tables (`tables.Kept`), then is dropped.
+
+    Returns:
+        (the comparison rows, then the energy and forward rows when asked; the seconds spent
+        in those checks).
+    """
+    mech, names = traj.mechanism, list(provided)
+    comparison = Comparison(mech, traj.name, provided, pairs_of(mech, names))
+    energy_check = checks.Energy(base, mech) if energy else None
+    forward_check = checks.Forward(base, mech) if forward else None
+    figure = plots.Decimated(len(traj)) if plots_dir is not None else None
+    kept = (Kept(provided, COLUMNS[mech], Path(options.data_dir) / traj.name)
+            if options.data_dir is not None else None)
+    seconds = 0.0
+    for rows, tables in parts:
+        comparison.add(tables)
+        start = time.perf_counter()
+        piece = chunks.piece(traj, rows.start, rows.stop)
+        if energy_check is not None:
+            energy_check.add(piece, tables)
+        if forward_check is not None:
+            forward_check.add(piece, tables["analytic"])
+        seconds += time.perf_counter() - start
+        if figure is not None:
+            figure.add(rows, tables)
+        if kept is not None:
+            kept.add(tables)
+    out = comparison.rows(tiers)
+    if energy_check is not None:
+        out += energy_check.rows(traj.name, tiers)
+    if forward_check is not None:
+        out += forward_check.rows(traj.name, tiers)
+    if figure is not None:
+        plots.plot_case(traj, figure.tables(), Path(plots_dir) / f"{traj.name}.png",
+                        pdf=options.pdf, every=figure.every)
+    return out, seconds
+
+
+def _finish(result, rows, bar):
+    """A case whose rows are complete (its plot and kept tables are written)."""
     bar.step("plots")
-    if options.data_dir is not None:
-        keep(tables, provided, COLUMNS[traj.mechanism], Path(options.data_dir) / traj.name)
     result.rows = rows
     return result
 
