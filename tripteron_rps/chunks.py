@@ -59,8 +59,3 @@ def run(traj, solve_piece, size=CHUNK_SAMPLES, extra=None):
                                  *(np.asarray(x)[rows] for x in (extra or ())))
         yield rows, out
 
-
-def concatenate(traj, solve_piece, size=CHUNK_SAMPLES, extra=None):
-    """The outputs of `run` stacked along the samples (arrays with a first axis of samples)."""
-    parts = [out for _, out in run(traj, solve_piece, size, extra)]
-    return parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)

@@ -21,7 +21,7 @@ from .columns import INPUTS
 from .errors import InputError, shown
 from .params import MAX_GRAVITY
 
-MAX_SAMPLES = 200_000  # samples of one trajectory (before refine): the engines hold ~5 kB each
+MAX_SAMPLES = 200_000  # samples of one trajectory (before refine); models run in chunks (chunks.py)
 _TOP_KEYS = {"mechanism", "description", "gravity", "time", "motion"}
 
 
@@ -308,9 +308,9 @@ def _time_grid(path, text, table, refine=1):
         intervals = (stop - start) / step + 1e-9  # inf when the span overflows
     if not intervals < MAX_SAMPLES:
         shown = f"{math.floor(intervals) + 1}" if math.isfinite(intervals) else "too many"
-        raise InputError(f"{shown} samples: more than the limit of {MAX_SAMPLES} (the engines "
-                         f"hold about 5 kB per sample, {MAX_SAMPLES * 5e-6:.1f} GB at the limit); "
-                         "use a larger step or a shorter span", file=path,
+        raise InputError(f"{shown} samples: more than the limit of {MAX_SAMPLES} (the harness's "
+                         "time grows with the samples); use a larger step or a shorter span",
+                         file=path,
                          line=_key_line(text, "step"))
     n = math.floor(intervals) * refine + 1
     # refine a power of two: step / refine is exact, so every coarse sample is bit-identical

@@ -41,7 +41,9 @@ FLOORS = {
 VALIDATE_FLOOR = 30.0  # [s] wall time of `make validate` on the catalogue
 #: Long trajectories: eq. (71) of the catalogue run for these durations [s] -> wall floor [s]
 #: (None: not timed against a floor; the 10 s run must pass its gates).
-LONG = {10.0: None, 60.0: 120.0}
+#: duration [s] -> wall floor [s] (None: memory only). 199.999 s at the 1 ms step is 200,000
+#: samples, `trajectory.MAX_SAMPLES`: the memory must be that of the 10 s run (chunks).
+LONG = {10.0: None, 60.0: 120.0, 199.999: None}
 LONG_HEADING = "## Long trajectories"
 
 

@@ -22,6 +22,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from tripteron_rps import chunks
 from tripteron_rps.engines import mjcf, rk4
 from tripteron_rps.errors import TripteronRpsError
 
@@ -257,14 +258,19 @@ def _exact_states(e, params, fine, coarse):
 
     The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
     each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly).
+    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
 
     Returns:
         (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
     """
     some, where = rk4.continuation_trajectory(fine, coarse)
-    kin = e.closed_states(some, _gravity(params, fine))
-    return kin["q"][where].copy(), kin["qd"][where].copy()
+
+    def solve_piece(piece, start):
+        kin = e.closed_states(piece, _gravity(params, fine), start)
+        return (kin["q"], kin["qd"]), kin["q"][-1].copy()
+
+    parts = [out for _, out in chunks.run(some, solve_piece)]
+    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",

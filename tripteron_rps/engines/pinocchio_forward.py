@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import chunks
 from tripteron_rps.engines import modelgen, rk4
 from tripteron_rps.engines import pinocchio as pin_engine
 
@@ -177,14 +178,19 @@ def _exact_states(params, fine, variant, coarse):
 
     The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
     each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly).
+    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
 
     Returns:
         (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
     """
     some, where = rk4.continuation_trajectory(fine, coarse)
-    kin = pin_engine.solve_detailed(params, some, variant)
-    return kin.q[where].copy(), kin.v[where].copy()
+
+    def solve_piece(piece, start):
+        kin = pin_engine.solve_detailed(params, piece, variant, start)
+        return (kin.q, kin.v), kin.q[-1].copy()
+
+    parts = [out for _, out in chunks.run(some, solve_piece)]
+    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
 
 
 def _rk4_step(fwd, q, v, h, u0, u_half, u1):
