@@ -225,13 +225,13 @@ def test_engines_run_with_one_blas_thread_and_restore_the_limit(short, monkeypat
         return [i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"]
 
     seen = []
-    original = mujoco.solve
+    original = mujoco.solve_with_report  # what `solve` calls on each chunk
 
     def spy(*args, **kwargs):
         seen.append(blas_threads())
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(mujoco, "solve", spy)
+    monkeypatch.setattr(mujoco, "solve_with_report", spy)
     before = blas_threads()
     tr.solve(tr.load_params("tripteron"), tr.load_trajectory(short("tripteron")),
              model="mujoco")
