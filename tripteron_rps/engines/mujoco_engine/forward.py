@@ -24,6 +24,7 @@ import copy
 import mujoco
 import numpy as np
 
+from tripteron_rps import chunks
 from tripteron_rps.engines import rk4
 from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.engines.mujoco_engine import inverse
@@ -49,6 +50,11 @@ def _own_model(e):
 
 
 def forward_accelerations(params, traj, act, variant="modified", method="mujoco"):
+    """`forward_chunk`'s accelerations: those of MuJoCo's forward dynamics, shape (N, 3)."""
+    return forward_chunk(params, traj, act, variant, method)[0]
+
+
+def forward_chunk(params, traj, act, variant="modified", method="mujoco", start=None):
     """Actuated accelerations of MuJoCo's forward dynamics at the trajectory's states.
 
     Each sample's state is the engine's closed configuration and consistent velocity
@@ -62,10 +68,12 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
         act: Actuator forces [N], shape (N, 3) (the `act_*` columns).
         variant: Tripteron ``"modified"`` or ``"original"``.
         method: ``"mujoco"`` or ``"kkt"``.
+        start: None, or the closed qpos before sample 0 (`Engine.closed_states`).
 
     Returns:
-        Accelerations of the actuated coordinates, shape (N, 3): slider p_i'' [m/s^2]
-        (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS).
+        (accelerations of the actuated coordinates, shape (N, 3): slider p_i'' [m/s^2]
+        (Tripteron, p_i = r . e_i - b_i . e_i) or leg lengths d_k'' (3-RPS); the last
+        sample's qpos (nq,), the next chunk's `start`).
 
     Raises:
         TripteronRpsError: MuJoCo found a non-finite or huge actuator force, position,
@@ -73,7 +81,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
             named).
     """
     e = inverse.engine_for(params, traj, variant)
-    kin = e.closed_states(traj)
+    kin = e.closed_states(traj, start)
     m = _own_model(e)
     d = mujoco.MjData(m)
     act = np.asarray(act, dtype=float).reshape(traj.t.size, 3)
@@ -81,7 +89,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
     if method == "kkt":
         for i in range(traj.t.size):
             out[i] = kkt_acceleration(e, kin["q"][i], kin["qd"][i], act[i])[e.act]
-        return out
+        return out, kin["q"][-1].copy()
     if method != "mujoco":
         raise ValueError(f"unknown forward-dynamics method {method!r} (mujoco or kkt)")
     qpos, qvel, ctrl, qacc = d.qpos, d.qvel, d.ctrl, d.qacc
@@ -90,7 +98,7 @@ def forward_accelerations(params, traj, act, variant="modified", method="mujoco"
         mujoco.mj_forward(m, d)
         _check_values(d, traj.t[i])
         out[i] = qacc[e.act]
-    return out
+    return out, kin["q"][-1].copy()
 
 
 #: MuJoCo's bad-value warnings: after each, MuJoCo has zeroed the value or reset the state.
@@ -251,14 +259,19 @@ def _exact_states(e, fine, coarse):
 
     The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
     each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly).
+    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
 
     Returns:
         (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
     """
     some, where = rk4.continuation_trajectory(fine, coarse)
-    kin = e.closed_states(some)
-    return kin["q"][where].copy(), kin["qd"][where].copy()
+
+    def solve_piece(piece, start):
+        kin = e.closed_states(piece, start)
+        return (kin["q"], kin["qd"]), kin["q"][-1].copy()
+
+    parts = [out for _, out in chunks.run(some, solve_piece)]
+    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",

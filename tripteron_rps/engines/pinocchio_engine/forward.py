@@ -37,6 +37,7 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
+from tripteron_rps import chunks
 from tripteron_rps.engines import modelgen, rk4
 from tripteron_rps.engines.pinocchio_engine import inverse as pin_engine
 
@@ -139,11 +140,20 @@ def forward_accelerations(params, traj, act, variant="modified"):
     Raises:
         WorkspaceError: unreachable or singular pose (from the engine's kinematics).
     """
-    out = forward_detailed(params, traj, act, variant)
-    return out["qdd"][:, out["actuated"]]
+    return forward_chunk(params, traj, act, variant)[0]
 
 
-def forward_detailed(params, traj, act, variant="modified"):
+def forward_chunk(params, traj, act, variant="modified", start=None):
+    """(`forward_accelerations`, the last sample's q (nq,)): one chunk of a trajectory.
+
+    `start`: None, or the closed q before sample 0 (`pinocchio.solve_detailed`), e.g. the
+    previous chunk's returned one (`tripteron_rps.chunks`).
+    """
+    out = forward_detailed(params, traj, act, variant, start)
+    return out["qdd"][:, out["actuated"]], out["q"][-1].copy()
+
+
+def forward_detailed(params, traj, act, variant="modified", start=None):
     """`forward_accelerations` with the whole tree's rates, for the tests.
 
     Returns:
@@ -153,7 +163,7 @@ def forward_detailed(params, traj, act, variant="modified"):
         largest proximal iteration count; ``actuated`` the actuated velocity indices (3,).
     """
     params, variant = _effective(params, traj, variant)
-    kin = pin_engine.solve_detailed(params, traj, variant)
+    kin = pin_engine.solve_detailed(params, traj, variant, start)
     fwd = _Forward(params, variant)
     act = np.asarray(act, dtype=float).reshape(len(traj), 3)
     qdd = np.empty_like(kin.a)
@@ -168,14 +178,19 @@ def _exact_states(params, fine, variant, coarse):
 
     The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
     each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly).
+    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
 
     Returns:
         (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
     """
     some, where = rk4.continuation_trajectory(fine, coarse)
-    kin = pin_engine.solve_detailed(params, some, variant)
-    return kin.q[where].copy(), kin.v[where].copy()
+
+    def solve_piece(piece, start):
+        kin = pin_engine.solve_detailed(params, piece, variant, start)
+        return (kin.q, kin.v), kin.q[-1].copy()
+
+    parts = [out for _, out in chunks.run(some, solve_piece)]
+    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
 
 
 def _rk4_step(fwd, q, v, h, u0, u_half, u1):

@@ -85,7 +85,7 @@ def _coarse_rows(n, stride):
     return np.unique(np.r_[np.arange(0, n, stride), n - 1])
 
 
-def _coarse_to_fine(eng, params, traj, variant, s, stride, out):
+def _coarse_to_fine(eng, params, traj, variant, s, stride, out, start=None):
     """The sequential pass on every stride-th sample, then the midpoints level by level."""
     n, big = len(traj), PREDICT_POINTS
     # samples 0 .. 3 stride sequentially, so that every later coarse sample has a cubic
@@ -93,7 +93,7 @@ def _coarse_to_fine(eng, params, traj, variant, s, stride, out):
     prefix = np.arange((big - 1) * stride + 1)
     coarse = _coarse_rows(n, stride)
     try:
-        _sequential(eng, params, traj, variant, s, prefix, out)
+        _sequential(eng, params, traj, variant, s, prefix, out, start=start)
         _sequential(eng, params, traj, variant, s, coarse, out, max_jump=STRIDE_JUMP,
                     first=big)
     except WorkspaceError:
@@ -212,11 +212,13 @@ def _refine(eng, traj, s, rows, new, out):
                                                                   newton.iterations)
 
 
-def positions(eng, params, traj, variant, s):
+def positions(eng, params, traj, variant, s, start=None):
     """Step 1 for every sample: closed configurations, J_c and the poses.
 
     Args:
         s: Actuated coordinates [m], shape (N, 3).
+        start: None (assemble sample 0), or a closed configuration near sample 0 to continue
+            from (`_start`).
 
     Returns:
         dict: ``q`` (N, nq), ``jac`` J_c (N, m, nv), ``joint_rot`` (N, J, 3, 3), ``joint_pos``
@@ -230,11 +232,11 @@ def positions(eng, params, traj, variant, s):
     stride = _stride(traj.t, s)
     if stride > 1:
         try:
-            _coarse_to_fine(eng, params, traj, variant, s, stride, out)
+            _coarse_to_fine(eng, params, traj, variant, s, stride, out, start)
         except _Redo:
             out, stride = _allocate(eng, n), 1
     if stride == 1:
-        _sequential(eng, params, traj, variant, s, np.arange(n), out)
+        _sequential(eng, params, traj, variant, s, np.arange(n), out, start=start)
     rot, trans = out.pop("rot"), out.pop("trans")
     out["frame_rot"], out["frame_pos"] = eng.frame_poses(rot, trans)
     out["ee_rot"], out["ee_pos"] = eng.ee_pose(rot, trans)

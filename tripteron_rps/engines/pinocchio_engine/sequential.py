@@ -46,9 +46,18 @@ def _newton(eng, q, t):
 
 
 
-def _start(eng, params, traj, variant, s0):
-    """Assembled configuration at sample 0 (yaml branch / home pose continued to s0)."""
+def _start(eng, params, traj, variant, s0, start=None):
+    """Assembled configuration at sample 0 (yaml branch / home pose continued to s0).
+
+    `start`: a closed configuration near sample 0 (the last one of the previous chunk of a
+    trajectory, `tripteron_rps.chunks`), from which Newton continues instead: the branch is
+    the one the trajectory is on.
+    """
     sys = eng.sys
+    if start is not None:
+        q = np.array(start, dtype=float)
+        q[eng.act_q] = s0
+        return _newton(eng, q, traj.t[0]).q
     if params.mechanism == "tripteron":
         return sys.q_of(modelgen.tripteron_assembly(params, traj.q[0], variant, t=traj.t[0]))
     coords, pos, quat = modelgen.rps_home(params)
@@ -118,7 +127,8 @@ def _allocate(eng, n):
 
 
 
-def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first=0):
+def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first=0,
+                start=None):
     """The sequential pass over the samples `rows` (increasing, rows[0] = 0), into `out`.
 
     Per sample from the fifth on: the residual at the prediction (forward kinematics only),
@@ -128,7 +138,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
     there; `closed_loop.newton_passive` continues only if c is above `NEWTON_TOL`. The first
     samples take Newton from the prediction directly. A solution farther than `max_jump` from
     its prediction (largest coordinate) raises `_Redo`. The first `first` rows are already
-    solved in `out` (their q and J_c start the extrapolation).
+    solved in `out` (their q and J_c start the extrapolation). `start`: as for `_start`.
     """
     n, nv, big = len(rows), eng.nv, PREDICT_POINTS
     n_rows = eng.closure_set.n_rows
@@ -145,7 +155,7 @@ def _sequential(eng, params, traj, variant, s, rows, out, max_jump=np.inf, first
     qs[:first], jacs[:first] = out["q"][rows[:first]], out["jac"][rows[:first]]
     for j in progress.iterate(range(first, n), "pinocchio: closure"):
         i = rows[j]
-        q = _start(eng, params, traj, variant, s[0]) if j == 0 else _predict(
+        q = _start(eng, params, traj, variant, s[0], start) if j == 0 else _predict(
             model, qs, j, idx, w)
         q[act_q] = s[i]
         q_pred = q.copy() if j >= big and max_jump < np.inf else None
