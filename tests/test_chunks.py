@@ -19,7 +19,10 @@ import pytest
 from tripteron_rps import chunks, load_params, load_trajectory
 from tripteron_rps.api import solve_array, solve_chunks
 from tripteron_rps.columns import COLUMNS
-from tripteron_rps.engines import mujoco, mujoco_forward, pinocchio, pinocchio_forward
+from tripteron_rps.engines.mujoco_engine import forward as mujoco_forward
+from tripteron_rps.engines.mujoco_engine import inverse as mujoco
+from tripteron_rps.engines.pinocchio_engine import forward as pinocchio_forward
+from tripteron_rps.engines.pinocchio_engine import inverse as pinocchio
 
 TRAJ = Path(__file__).resolve().parents[1] / "validate" / "trajectories"
 ROUNDOFF = 1e-9  # [N, N m, m] the roundoff tier's max abs
