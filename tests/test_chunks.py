@@ -78,3 +78,28 @@ def test_spans_cover_every_sample_once():
         covered = np.concatenate([np.arange(a, b) for a, b in s])
         assert covered.tolist() == list(range(n))
         assert all(0 < b - a <= size for a, b in s) or n == 0
+
+
+FOLDER_CASES = ["cassie_like_sines.toml", "robot_delta_sines.toml", "folder_rps_smooth.toml",
+                "fourbar_planar_swing.toml"]
+
+
+@pytest.mark.parametrize("model", ["pinocchio", "mujoco"])
+@pytest.mark.parametrize("name", FOLDER_CASES)
+def test_chunked_mechanism_folder_equals_whole(name, model):
+    """The generic engines carry their continuation the same way (`registry.solve_mechanism`):
+    every column within the folders' relative gate, 1e-10 x max(1, max|x|) per column
+    (validate/generic.py), with chunk borders at samples 67, 134 (mid-motion); redundant
+    closure rows (robot_delta) included, whose min-norm loop columns are unique too."""
+    from tripteron_rps.engines.registry import solve_mechanism
+    from tripteron_rps.mechanism import load_mechanism
+    from tripteron_rps.mechanism.motion import load_motion
+    from tripteron_rps.trajectory import peek_mechanism
+
+    path = TRAJ / name
+    mech = load_mechanism(peek_mechanism(path), relative_to=path.parent)
+    traj = load_motion(path, mech)
+    whole = solve_mechanism(mech, traj, model, size=len(traj)).to_numpy()
+    chunked = solve_mechanism(mech, traj, model, size=67).to_numpy()
+    scale = np.maximum(1.0, np.abs(whole).max(axis=0))
+    assert np.all(np.abs(chunked - whole) <= 1e-10 * scale)

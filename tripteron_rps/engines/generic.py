@@ -165,7 +165,7 @@ def _require_regular_along(blocks, t):
             _require_regular(measures[bad[0]], t[bad[0]])
 
 
-def closure_pass(model, traj, fast=True):
+def closure_pass(model, traj, fast=True, start=None):
     """The closed configuration of every sample (N, n), its frames, and the fast-path flag.
 
     Sample 0 by `MechanismModel.close` from the initial configuration (the section-9
@@ -175,13 +175,16 @@ def closure_pass(model, traj, fast=True):
     block leaves above `NEWTON_TOL` is redone alone from the previous sample's solution
     (`close` names the closures if that fails too, after any earlier singular sample).
     `fast`: where the passive block is square and regular (no redundant rows), Newton steps
-    by LU (else the minimum-norm SVD step).
+    by LU (else the minimum-norm SVD step). `start`: None, or a closed configuration near
+    sample 0 (the last one of the previous chunk, `tripteron_rps.chunks`) that sample 0 is
+    closed from instead of the initial configuration: the assembly branch is the one the
+    trajectory is on.
 
     Returns:
         (q, pos, rot, jac, lu): the frames as `frames_batch`'s at q; lu: the fast path holds.
     """
     n, t = len(traj.t), traj.t
-    guess = model.q_init.copy()
+    guess = (model.q_init if start is None else np.asarray(start, dtype=float)).copy()
     guess[model.act] = traj.q[0]
     q0 = model.close(guess, t=float(t[0])).q[0]
     st = structure.structure(model, q0)
@@ -223,17 +226,17 @@ def closure_pass(model, traj, fast=True):
     return (q, *frames, lu)
 
 
-def solve_states(model, traj, fast=True):
+def solve_states(model, traj, fast=True, start=None):
     """Output table and tree states along a trajectory: (table, q, qd, qdd (N, n)).
 
     `closure_pass`, then over all samples at once: the singularity measure (the first
     singular sample is refused), the rates (J qd = 0, J qdd + drift = 0 with the actuated
     rates given), b = M qdd + h, the force solve [S J^T][tau; lambda] = b (minimum norm,
     consistency gate, unique tau; by LU on the fast path), the loop wrenches and the joint
-    wrenches. Columns: `output_columns`.
+    wrenches. Columns: `output_columns`. `start`: as for `closure_pass`.
     """
     k = model.k
-    q, pos, rot, jac, lu = closure_pass(model, traj, fast)
+    q, pos, rot, jac, lu = closure_pass(model, traj, fast, start)
     _, j_c = model.rows_batch(q, pos, rot, jac)
     _require_regular_along(j_c[:, :, model.free], traj.t)
     try:

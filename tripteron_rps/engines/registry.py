@@ -1,7 +1,8 @@
 """The engines that solve any section-9 mechanism, by name.
 
-Each entry names a module exposing ``solve(mech, traj) -> array (N, len(output_columns))``
-and ``indeterminate_columns(mech) -> set[str]``. Modules are imported on first use, so a
+Each entry names a module exposing ``solve_states(mech, traj, start=None) -> (table (N,
+len(output_columns)), q, qd, qdd (N, n))`` (`start`: a closed configuration near sample 0 to
+continue from, the previous chunk's last) and ``indeterminate_columns(mech) -> set[str]``. Modules are imported on first use, so a
 missing engine package only matters when that engine is asked for. An engine registers with
 `register` (the built-in entries are below).
 """
@@ -13,6 +14,7 @@ import importlib
 import numpy as np
 import pandas as pd
 
+from .. import chunks
 from ..blas import single_thread
 from ..errors import InputError, TripteronRpsError
 from ..mechanism.description import output_columns
@@ -44,16 +46,25 @@ def engine(name):
         raise InputError(f"model {name!r} is not available: {exc}") from None
 
 
-def solve_mechanism(mech, traj, model="pinocchio"):
+def _piece(module, mech, piece, start):
+    """One chunk: (table, the closed configuration of its last sample)."""
+    table, q = module.solve_states(mech, piece, start=start)[:2]
+    return table, q[-1].copy()
+
+
+def solve_mechanism(mech, traj, model="pinocchio", size=chunks.CHUNK_SAMPLES):
     """Closed-loop inverse dynamics of a trajectory of `mech` with one engine.
 
     Args:
         mech: `Mechanism` (`load_mechanism`).
         traj: `Trajectory` of its actuated joints (``name_mot`` order).
         model: A registered engine name.
+        size: Samples per chunk.
 
     Returns:
-        pandas.DataFrame with `output_columns(mech)`, one row per sample.
+        pandas.DataFrame with `output_columns(mech)`, one row per sample. Solved chunk by
+        chunk (`tripteron_rps.chunks`), the continuation carried across chunk borders: the
+        engine's per-sample arrays are those of one chunk, whatever the trajectory's length.
 
     Raises:
         TripteronRpsError: bad input, or a pose the engine cannot solve (located at the
@@ -65,7 +76,9 @@ def solve_mechanism(mech, traj, model="pinocchio"):
     module = engine(model)
     try:
         with single_thread():  # small dense solves: threads cost more than they save
-            out = module.solve(mech, traj)
+            parts = [table for _, table in chunks.run(traj, lambda piece, start: _piece(
+                module, mech, piece, start), size)]
+        out = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
     except TripteronRpsError as exc:
         raise exc.located(file=traj.source or None) from None
     cols = output_columns(mech)

@@ -150,15 +150,16 @@ class Engine(generic.MechanismModel):
         out[..., 3:] = _shift(cfrc[..., 3:], cfrc[..., :3], com, origins)
         return out
 
-    def run(self, traj, states=None):
+    def run(self, traj, states=None, start=None):
         """The section-9 table of a trajectory, shape (N, len(output_columns)).
 
         Args:
             traj: The trajectory (`solve`).
             states: None, or a dict that receives the closed states ``q``, ``qd``, ``qdd``
                 (N, nv) in MuJoCo's coordinates (for the forward checks).
+            start: None, or a closed qpos to continue from (`generic.closure_pass`).
         """
-        table, q, qd, qdd = generic.solve_states(self, traj)
+        table, q, qd, qdd = generic.solve_states(self, traj, start=start)
         if states is not None:
             states.update(q=q, qd=qd, qdd=qdd)
         return table
@@ -203,14 +204,15 @@ def solve(mech, traj):
     return engine(mech, effective_gravity(mech, getattr(traj, "gravity", None))).run(traj)
 
 
-def solve_states(mech, traj):
+def solve_states(mech, traj, start=None):
     """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, nv)).
 
-    q, qd, qdd are in MuJoCo's coordinate order (`Engine.coord_names`).
+    q, qd, qdd are in MuJoCo's coordinate order (`Engine.coord_names`); `start`: a closed
+    qpos to continue from (`generic.closure_pass`).
     """
     states = {}
     table = engine(mech, effective_gravity(mech, getattr(traj, "gravity", None))).run(
-        traj, states=states)
+        traj, states=states, start=start)
     return table, states["q"], states["qd"], states["qdd"]
 
 

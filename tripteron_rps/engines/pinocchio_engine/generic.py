@@ -159,14 +159,14 @@ class PinocchioMechanism(generic.MechanismModel):
         return out[:, self._joint_rows]
 
 
-def solve_states(mech, traj, fast=True):
+def solve_states(mech, traj, fast=True, start=None):
     """The output table and the tree states: (table (N, n_cols), q, qd, qdd (N, n)).
 
     q, qd, qdd are in Pinocchio coordinate order (`PinocchioMechanism.idx`); `fast`: see
-    `generic.solve_states`.
+    `generic.solve_states`; `start`: a closed q to continue from (`generic.closure_pass`).
     """
     return generic.solve_states(PinocchioMechanism(mech, effective_gravity(mech, traj.gravity)),
-                                traj, fast=fast)
+                                traj, fast=fast, start=start)
 
 
 def solve(mech, traj):
