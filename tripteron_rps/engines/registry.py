@@ -2,8 +2,9 @@
 
 Each entry names a module exposing ``solve_states(mech, traj, start=None) -> (table (N,
 len(output_columns)), q, qd, qdd (N, n))`` (`start`: a closed configuration near sample 0 to
-continue from, the previous chunk's last) and ``indeterminate_columns(mech) -> set[str]``. Modules are imported on first use, so a
-missing engine package only matters when that engine is asked for. An engine registers with
+continue from, the previous chunk's last) and ``indeterminate_columns(mech) -> set[str]``.
+Modules are imported on first use, so a missing engine package only matters when that engine
+is asked for. An engine registers with
 `register` (the built-in entries are below).
 """
 
