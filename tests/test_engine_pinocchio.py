@@ -23,6 +23,7 @@ from tripteron_rps.columns import COLUMNS, column_groups
 from tripteron_rps.engines import closed_loop as cl
 from tripteron_rps.engines import modelgen
 from tripteron_rps.engines.pinocchio_engine import inverse as engine
+from tripteron_rps.engines.pinocchio_engine import system as pin_system
 from tripteron_rps.geometry.spatial import quat_to_rot
 
 TRAJECTORIES = Path(__file__).resolve().parent.parent / "validate" / "trajectories"
@@ -91,7 +92,7 @@ def test_tree_identities_at_engine_states():
     """Pinocchio's tree: nonLinearEffects == rnea(q, qd, 0), rnea == M qdd + h, M = M^T > 0."""
     for stem, variant in (("tripteron_paper_eq71", "modified"), ("rps_smooth", "modified")):
         _, params, res = _solve(stem, variant)
-        model = modelgen.pinocchio_system(params, variant).model
+        model = pin_system.pinocchio_system(params, variant).model
         data = model.createData()
         for i in np.linspace(0, len(res.q) - 1, 7).astype(int):
             q, v, a = res.q[i], res.v[i], res.a[i]
@@ -107,7 +108,7 @@ def test_tree_identities_at_engine_states():
 def _closure_case():
     """Tripteron frames with every closure kind, at a perturbed (unassembled) configuration."""
     params = tr.load_params("tripteron")
-    system = modelgen.pinocchio_system(params, "modified")
+    system = pin_system.pinocchio_system(params, "modified")
     rng = np.random.default_rng(4)
     rot = np.linalg.qr(rng.normal(size=(3, 3)))[0]
     if np.linalg.det(rot) < 0:
@@ -164,7 +165,7 @@ def test_closure_jacobian_and_drift_match_finite_differences():
 
 @functools.cache
 def _model(mechanism, variant):
-    return modelgen.pinocchio_system(tr.load_params(mechanism), variant).model
+    return pin_system.pinocchio_system(tr.load_params(mechanism), variant).model
 
 
 def test_closure_set_equals_the_per_frame_rows():
@@ -332,7 +333,7 @@ def test_rates_match_finite_differences_of_the_closed_configurations():
     traj = tr.Trajectory.from_arrays("tripteron", t, *eq71(t))
     params = tr.load_params("tripteron")
     res = engine.solve_detailed(params, traj, "modified")
-    model = modelgen.pinocchio_system(params, "modified").model
+    model = pin_system.pinocchio_system(params, "modified").model
     v_fd = pin.difference(model, res.q[0], res.q[2]) / (2 * h)
     np.testing.assert_allclose(res.v[1], v_fd, atol=fd_tol)
     np.testing.assert_allclose(res.a[1], (res.v[2] - res.v[0]) / (2 * h), atol=fd_tol * 10)

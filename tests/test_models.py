@@ -18,13 +18,14 @@ import pytest
 from tripteron_rps import load_params
 from tripteron_rps.engines import modelgen
 from tripteron_rps.engines.pinocchio_engine import inverse as engine
+from tripteron_rps.engines.pinocchio_engine import system as pin_system
 
 EXACT = 1e-12  # [m, kg, kg m^2, -]
 TRIPTERON_R = np.array([0.73, 0.42, 0.18])  # [m] an EE position inside the eq. (71) box
 
 
 def _assembled(params, variant="modified"):
-    system = modelgen.pinocchio_system(params, variant)
+    system = pin_system.pinocchio_system(params, variant)
     data = system.model.createData()
     if params.mechanism == "tripteron":
         q = system.q_of(modelgen.tripteron_assembly(params, TRIPTERON_R, variant))

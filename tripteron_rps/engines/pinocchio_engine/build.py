@@ -18,7 +18,7 @@ import numpy as np
 import pinocchio as pin
 
 from tripteron_rps.engines import closed_loop as cl
-from tripteron_rps.engines import modelgen
+from tripteron_rps.engines.pinocchio_engine import system
 
 LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
 
@@ -192,5 +192,5 @@ def engine(params, variant):
     if key not in _CACHE:
         if len(_CACHE) > 8:
             _CACHE.clear()
-        _CACHE[key] = Engine(modelgen.pinocchio_system(params, variant), params, variant)
+        _CACHE[key] = Engine(system.pinocchio_system(params, variant), params, variant)
     return _CACHE[key]

@@ -1,7 +1,7 @@
 """Pinocchio forward dynamics of the mechanisms: accelerations under given actuator forces, and RK4.
 
 The closed-loop mechanism is the tree of the generated URDF with the loop closures of
-`modelgen.pinocchio_system` as `RigidConstraintModel`s (``CONTACT_3D`` at each spherical centre,
+`system.pinocchio_system` as `RigidConstraintModel`s (``CONTACT_3D`` at each spherical centre,
 two on the axis of each revolute closure). `pinocchio.constraintDynamics` (pin 4.1) solves the
 hard-constraint forward dynamics, the KKT system M qdd + h = S tau + J_c^T lambda,
 J_c qdd = -J_c' qd - Kp e - Kd e', by proximal iterations on a regularised Cholesky factor:
@@ -38,8 +38,9 @@ import numpy as np
 import pinocchio as pin
 
 from tripteron_rps import chunks
-from tripteron_rps.engines import modelgen, rk4
+from tripteron_rps.engines import rk4
 from tripteron_rps.engines.pinocchio_engine import inverse as pin_engine
+from tripteron_rps.engines.pinocchio_engine import system
 
 PROX_MU = 1e-3  # [m/s^2 / N] proximal regularisation of constraintDynamics (module docstring)
 PROX_TOL = 1e-10  # [N] stop when no multiplier changes by more between proximal iterations
@@ -59,7 +60,7 @@ class _Forward:
     """
 
     def __init__(self, params, variant, omega=0.0):
-        self.sys = modelgen.pinocchio_system(params, variant)
+        self.sys = system.pinocchio_system(params, variant)
         self.model = self.sys.model
         self.data = self.model.createData()
         gains = pin.BaumgarteCorrectorParameters(omega**2, 2.0 * omega)
