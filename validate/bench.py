@@ -49,6 +49,8 @@ LONG_HEADING = "## Long trajectories"
 
 #: mechanism folder -> floor in us/sample, in each generic engine
 GENERIC_FLOORS = {"cassie_like": 150.0}
+#: The special Tripteron Pinocchio engine's us/sample where `GENERIC_FLOORS` was set [us].
+GENERIC_REFERENCE_US = 50.0
 GENERIC_ENGINES = ("pinocchio", "mujoco")
 GENERIC_HEADING = "## Mechanism folders (generic engines)"
 
@@ -196,12 +198,15 @@ def time_mechanism(mech, traj, model, repeats):
     return statistics.median(times)
 
 
-def generic_section(n, repeats):
+def generic_section(n, repeats, reference_us=None):
     """The mechanism-folder section of bench.md: us/sample of each generic engine on `n` samples.
 
     One row per mechanism folder with a catalogue trajectory (`generic_trajectories`, refined
     until it has `n` samples); dof is the number of moving tree joints (Pinocchio's nv), the
-    floor `GENERIC_FLOORS` applies to each engine.
+    floor `GENERIC_FLOORS` applies to each engine. `reference_us`: the special Tripteron
+    Pinocchio engine's us/sample in the same run; each floored row then also gets its ratio to
+    it (the floor was set where that engine takes `GENERIC_REFERENCE_US`, so the ratio floor
+    is floor / GENERIC_REFERENCE_US, which a slower or loaded machine does not move).
     """
     from tripteron_rps.mechanism import load_mechanism
     from tripteron_rps.mechanism.motion import load_motion
@@ -212,6 +217,7 @@ def generic_section(n, repeats):
              "once (cached), Pinocchio's in every call (a few ms, inside its figure).", "",
              "| mechanism | dof | closures | samples | pinocchio us/sample | mujoco us/sample "
              "| floor (us/sample) | mark |", "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    notes = []
     for name, path in generic_trajectories().items():
         mech = load_mechanism(name, relative_to=path.parent)
         traj = first_samples(functools.partial(load_motion, path, mech), n)
@@ -223,7 +229,15 @@ def generic_section(n, repeats):
                      f"{us[0]:.3g} | {us[1]:.3g} | {'' if floor is None else f'{floor:g}'} | "
                      f"{mark} |")
         print(lines[-1], flush=True)
-    return lines
+        if floor is not None and reference_us:
+            ratio_floor = floor / GENERIC_REFERENCE_US
+            ratios = [u / reference_us for u in us]
+            notes.append(f"{mech.name} / the special Tripteron Pinocchio engine "
+                         f"({reference_us:.3g} us/sample in this run): pinocchio "
+                         f"{ratios[0]:.2f}x, mujoco {ratios[1]:.2f}x; floor {ratio_floor:.1f}x "
+                         f"({floor:g} us where that engine takes {GENERIC_REFERENCE_US:g} us): "
+                         f"{'ok' if max(ratios) <= ratio_floor else 'MISS'}")
+    return lines + ([""] + notes if notes else [])
 
 
 def long_trajectory(stop, folder):
@@ -327,7 +341,8 @@ def main(argv=None):
             lines.append(f"- {mech}: analytic / {model} = {ratio:.0f}")
     lines += environment_lines(time_environments(args.engine_samples, args.repeats))
     if not args.no_generic:
-        lines += ["", *generic_section(args.engine_samples, args.repeats)]
+        lines += ["", *generic_section(args.engine_samples, args.repeats,
+                                       1e6 / rates[("tripteron", "pinocchio", "modified")])]
     if not args.no_validate:
         wall, status = time_validate()
         mark = "ok" if wall <= VALIDATE_FLOOR else "MISS"
