@@ -1,15 +1,5 @@
-"""3-RPS inverse dynamics by DeNOC matrices with cut spherical joints (Rahmani Hanzaki, Yoosefi).
-
-Paper numbering: leg k has revolute joint k at A_k, prismatic joint k+3 and spherical
-joint k+6 at B_k; lower legs are links #2, #4, #6, upper legs #3, #5, #7, the platform #8.
-Joints 8 and 9 (B_2, B_3) are cut, which leaves three open subsystems (section 4):
-I = (#4, #5), II = (#6, #7), III = (#2, #3, #8). Link frames (the paper's, with this project's
-inertia axes): lower leg origin A_k, axes (x_k, u_k x x_k, u_k); upper leg origin at its lower
-end ``A_k + (d_k - L_upper) x_k``, axes (u_k, x_k x u_k, x_k); platform #8 origin B_1, x toward
-the centroid, z the normal. Joint 7's relative orientation (#8 in #3) is in Euler parameters
-with G* = (R + 1)/e0 (eq. 29). Eq. (32) is solved per sample for the actuator forces
-f_p4..f_p6 and the cut-joint multipliers f85, f87 (components in frames #5, #7), then every
-joint wrench follows from per-link Newton-Euler (eq. 8). Output: docs/columns.md.
+"""3-RPS inverse dynamics by DeNOC matrices, reference form (numbering and frames: the
+library's `tripteron_rps.rps.dynamics` docstring).
 
 The reference form of the 3-RPS dynamics, for the tests only: `link_states` and `subsystems` give
 samples-first, subsystem by subsystem, with the matrices N, the quantities that the library's

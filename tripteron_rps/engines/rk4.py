@@ -25,6 +25,8 @@ import dataclasses
 
 import numpy as np
 
+from tripteron_rps import chunks
+
 T_END_SLACK = 1e-12  # [s] a coarse sample at t_end within this counts as <= t_end
 #: Spacing of the engine's continuation to the restart states of a windowed replay [s]: each
 #: closed state is the Newton solution started from the previous one this far back (a few mm
@@ -134,6 +136,27 @@ def continuation_trajectory(fine, coarse):
     some = dataclasses.replace(fine, t=fine.t[cut], q=fine.q[cut], qd=fine.qd[cut],
                                qdd=fine.qdd[cut])
     return some, where
+
+
+def exact_states(fine, coarse, solve_piece):
+    """An engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
+
+    The engine closes the samples of `continuation_samples` up to the last one asked for, each
+    from the previous one (its own continuation: a Newton start half a second away can reach
+    another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
+
+    Args:
+        fine: Trajectory on the half-step grid.
+        coarse: Sorted restart samples (indices into the coarse grid), shape (W,).
+        solve_piece: ``solve_piece(chunk, start) -> ((q, qd), end)`` of the engine: the closed
+            configurations and consistent velocities of the chunk's samples, and its end state.
+
+    Returns:
+        (q (W, nq), qd (W, nv)) at each restart sample.
+    """
+    some, where = continuation_trajectory(fine, coarse)
+    parts = [out for _, out in chunks.run(some, solve_piece)]
+    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
 
 
 def rkmk4_step(rate, integrate, q, v, h, u0, u_half, u1):

@@ -24,7 +24,6 @@ import copy
 import mujoco
 import numpy as np
 
-from tripteron_rps import chunks
 from tripteron_rps.engines import rk4
 from tripteron_rps.engines.mujoco_engine import build as mjcf
 from tripteron_rps.engines.mujoco_engine import inverse
@@ -255,23 +254,12 @@ def _simulate_mj_step(e, m, d, t, act, n_out, out, restart, substep=SUBSTEP):
 
 
 def _exact_states(e, fine, coarse):
-    """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
-
-    The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
-    each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
-
-    Returns:
-        (qpos (W, nq), qvel (W, nv)): closed configuration and consistent velocity at each.
-    """
-    some, where = rk4.continuation_trajectory(fine, coarse)
-
+    """The engine's closed states at coarse samples `coarse` (`rk4.exact_states`)."""
     def solve_piece(piece, start):
         kin = e.closed_states(piece, start)
         return (kin["q"], kin["qd"]), kin["q"][-1].copy()
 
-    parts = [out for _, out in chunks.run(some, solve_piece)]
-    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
+    return rk4.exact_states(fine, coarse, solve_piece)
 
 
 def simulate(params, fine, act, t_end=None, variant="modified", method="mujoco",

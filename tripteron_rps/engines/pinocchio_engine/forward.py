@@ -37,7 +37,6 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from tripteron_rps import chunks
 from tripteron_rps.engines import rk4
 from tripteron_rps.engines.pinocchio_engine import inverse as pin_engine
 from tripteron_rps.engines.pinocchio_engine import system
@@ -175,23 +174,12 @@ def forward_detailed(params, traj, act, variant="modified", start=None):
 
 
 def _exact_states(params, fine, variant, coarse):
-    """The engine's closed states at coarse samples `coarse` (sorted indices into fine.t[::2]).
-
-    The engine closes the samples of `rk4.continuation_samples` up to the last one asked for,
-    each from the previous one (its own continuation: a Newton start half a second away can
-    reach another assembly), in chunks carrying the state (`tripteron_rps.chunks`).
-
-    Returns:
-        (q (W, nq), qd (W, nv)): closed configuration and consistent velocity at each.
-    """
-    some, where = rk4.continuation_trajectory(fine, coarse)
-
+    """The engine's closed states at coarse samples `coarse` (`rk4.exact_states`)."""
     def solve_piece(piece, start):
         kin = pin_engine.solve_detailed(params, piece, variant, start)
         return (kin.q, kin.v), kin.q[-1].copy()
 
-    parts = [out for _, out in chunks.run(some, solve_piece)]
-    return tuple(np.concatenate([p[k] for p in parts])[where] for k in (0, 1))
+    return rk4.exact_states(fine, coarse, solve_piece)
 
 
 def _rk4_step(fwd, q, v, h, u0, u_half, u1):
