@@ -26,7 +26,7 @@ def forward_accelerations(engine, q, qd, act, method="mujoco"):
     """Tree accelerations of MuJoCo's forward dynamics at one state.
 
     Args:
-        engine: A `mujoco_generic.Engine` (its gravity and coordinates).
+        engine: A `mujoco_engine.generic.Engine` (its gravity and coordinates).
         q, qd: qpos (nq,) [rad or m], qvel (nv,) of a closed state (MuJoCo order).
         act: Actuator forces (n_act,) [N or N m], ``name_mot`` order.
         method: ``"mujoco"`` or ``"kkt"`` (module docstring; ``"kkt"`` needs qd = 0).
