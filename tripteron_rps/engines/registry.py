@@ -48,24 +48,17 @@ def engine(name):
 
 
 def _piece(module, mech, piece, start):
-    """One chunk: (table, the closed configuration of its last sample)."""
+    """One chunk: ((table, tree q), the closed configuration of its last sample)."""
     table, q = module.solve_states(mech, piece, start=start)[:2]
-    return table, q[-1].copy()
+    return (table, q), q[-1].copy()
 
 
-def solve_mechanism(mech, traj, model="pinocchio", size=chunks.CHUNK_SAMPLES):
-    """Closed-loop inverse dynamics of a trajectory of `mech` with one engine.
+def solve_states(mech, traj, model="pinocchio", size=chunks.CHUNK_SAMPLES):
+    """`solve_mechanism`'s array and the tree configurations: (table (N, n_cols), q (N, n)).
 
-    Args:
-        mech: `Mechanism` (`load_mechanism`).
-        traj: `Trajectory` of its actuated joints (``name_mot`` order).
-        model: A registered engine name.
-        size: Samples per chunk.
-
-    Returns:
-        pandas.DataFrame with `output_columns(mech)`, one row per sample. Solved chunk by
-        chunk (`tripteron_rps.chunks`), the continuation carried across chunk borders: the
-        engine's per-sample arrays are those of one chunk, whatever the trajectory's length.
+    q is in the engine's coordinate order (its ``coord_names``). Solved chunk by chunk
+    (`tripteron_rps.chunks`), the continuation carried across chunk borders: the engine's
+    per-sample arrays are those of one chunk, whatever the trajectory's length.
 
     Raises:
         TripteronRpsError: bad input, or a pose the engine cannot solve (located at the
@@ -77,11 +70,31 @@ def solve_mechanism(mech, traj, model="pinocchio", size=chunks.CHUNK_SAMPLES):
     module = engine(model)
     try:
         with single_thread():  # small dense solves: threads cost more than they save
-            parts = [table for _, table in chunks.run(traj, lambda piece, start: _piece(
+            parts = [out for _, out in chunks.run(traj, lambda piece, start: _piece(
                 module, mech, piece, start), size)]
-        out = parts[0] if len(parts) == 1 else np.concatenate(parts, axis=0)
     except TripteronRpsError as exc:
         raise exc.located(file=traj.source or None) from None
+    return tuple(parts[0][k] if len(parts) == 1 else np.concatenate([p[k] for p in parts])
+                 for k in (0, 1))
+
+
+def solve_mechanism(mech, traj, model="pinocchio", size=chunks.CHUNK_SAMPLES):
+    """Closed-loop inverse dynamics of a trajectory of `mech` with one engine.
+
+    Args:
+        mech: `Mechanism` (`load_mechanism`).
+        traj: `Trajectory` of its actuated joints (``name_mot`` order).
+        model: A registered engine name.
+        size: Samples per chunk (`solve_states`).
+
+    Returns:
+        pandas.DataFrame with `output_columns(mech)`, one row per sample.
+
+    Raises:
+        TripteronRpsError: bad input, or a pose the engine cannot solve (located at the
+            trajectory file and the first bad sample).
+    """
+    out = solve_states(mech, traj, model, size)[0]
     cols = output_columns(mech)
     bad = ~np.isfinite(out)
     if bad.any():

@@ -35,7 +35,7 @@ from scipy.spatial.transform import Rotation
 
 from ..columns import COLUMNS
 from ..engines import modelgen, registry
-from ..errors import InputError, TripteronRpsError
+from ..errors import InputError
 from ..geometry import spatial
 from ..params import load_params
 from . import papers, papers_rps
@@ -96,21 +96,14 @@ def platform_pose(params, mech, values):
 
 def _states(model, mech, traj):
     """(table (N, n_cols), joint name -> q (N,)) of a generic engine, with the tree state."""
-    from ..engines import generic
     from ..engines.mujoco_engine import generic as mujoco_generic
     from ..engines.pinocchio_engine import generic as pinocchio_generic
 
     g = effective_gravity(mech, traj.gravity)
-    try:
-        if model == "pinocchio":
-            eng = pinocchio_generic.PinocchioMechanism(mech, g)
-            table, q, _, _ = generic.solve_states(eng, traj)
-        else:
-            eng = mujoco_generic.engine(mech, g)
-            table, q, _, _ = mujoco_generic.solve_states(mech, traj)
-    except TripteronRpsError as exc:
-        raise exc.located(file=traj.source or None) from None
-    return table, dict(zip(eng.coord_names, q.T, strict=True))
+    names = (pinocchio_generic.PinocchioMechanism(mech, g) if model == "pinocchio"
+             else mujoco_generic.engine(mech, g)).coord_names
+    table, q = registry.solve_states(mech, traj, model)
+    return table, dict(zip(names, q.T, strict=True))
 
 
 def _wrench(gen, prefix):
